@@ -1,0 +1,66 @@
+"""The ``somtrack`` command: one argparse tree, subcommands registered by the packages that own them.
+
+Each module in ``COMMAND_MODULES`` has ``register(subparsers)`` adding its subcommands; every
+subcommand sets ``func(args) -> int`` as its default. Errors the user can fix are printed as one
+line on stderr with exit code 2; they never show a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from service import __version__
+
+COMMAND_MODULES = (
+    "service.commands",  # serve, record, demo, relay
+    "replay.commands",  # replay, convert
+    "service.offline",  # label, eval
+)
+
+
+class UsageError(Exception):
+    """A problem with the user's input (arguments, files); shown as one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="somtrack",
+        description=(
+            "Labeled human skeletons from ART DTrack marker streams: receive DTrack UDP, label "
+            "the 3DOF markers as skeleton joints, publish frames over WebSocket."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"somtrack {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:  # a real missing dependency inside the module
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(func(args) or 0)
+    except UsageError as exc:
+        print(f"somtrack {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
