@@ -17,7 +17,10 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/somtrack demo
 
+# protocol/ must keep 100 % branch coverage from its own tests; then the whole suite runs.
 test: $(STAMP)
+	$(BIN)/python -m coverage run --data-file=.coverage.protocol --branch --source=protocol -m pytest -q -p no:cacheprovider tests/protocol
+	$(BIN)/python -m coverage report --data-file=.coverage.protocol --fail-under=100
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
