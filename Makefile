@@ -45,3 +45,23 @@ lock:
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+
+# --- viewer front-end (issue 7): three.js from the npm registry, copied next to the page. ------
+# service/viewer/vendor/ is served as /static/vendor/ and is package data, so a wheel built after
+# `make venv` carries it too. Not committed (service/viewer/.gitignore).
+VENDOR := service/viewer/vendor
+$(VENDOR)/.copied: node_modules/.installed
+	mkdir -p $(VENDOR)/addons/controls
+	cp node_modules/three/build/three.module.js node_modules/three/build/three.core.js $(VENDOR)/
+	cp node_modules/three/examples/jsm/controls/OrbitControls.js $(VENDOR)/addons/controls/
+	cp node_modules/three/LICENSE $(VENDOR)/THREE-LICENSE
+	@touch $@
+
+node_modules/.installed: package-lock.json package.json
+	npm ci --no-audit --no-fund --loglevel=error
+	@touch $@
+
+$(STAMP): $(VENDOR)/.copied
+
+viewer: $(VENDOR)/.copied
+.PHONY: viewer
