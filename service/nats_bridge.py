@@ -68,6 +68,9 @@ class NatsMetrics:
             ["reason"],
             registry=r,
         )
+        self.received = Counter(
+            "somtrack_nats_messages_received_total", "frames received from NATS (relay)", registry=r
+        )
         self.reconnects = Counter(
             "somtrack_nats_reconnects_total", "NATS connections re-established", registry=r
         )
