@@ -98,6 +98,72 @@ class Skeleton:
     def children(self, joint: int) -> tuple[int, ...]:
         return tuple(int(c) for c in np.flatnonzero(self.parents == joint))
 
+    def chain_of(self) -> NDArray[np.int64]:
+        """(J,) index into ``list(chains)`` of each joint's subchain, -1 for the head."""
+        out = np.full(self.n_joints, -1, dtype=np.int64)
+        for k, joints in enumerate(self.chains.values()):
+            out[list(joints)] = k
+        return out
+
+    def mirror_chains(self) -> tuple[tuple[str, str], ...]:
+        """(left, right) subchain name pairs whose first joints are ``l_x`` / ``r_x`` twins."""
+        mirror = self.mirror()
+        first = {chain: joints[0] for chain, joints in self.chains.items()}
+        pairs = []
+        for a, ja in first.items():
+            for b, jb in first.items():
+                if mirror[ja] == jb and self.joints[ja].startswith("l_"):
+                    pairs.append((a, b))
+        return tuple(pairs)
+
+
+def head_frame(rotation: NDArray[np.float64], skeleton: Skeleton) -> NDArray[np.float64]:
+    """(3, 3) rows = the subject's right, forward and up in room coordinates.
+
+    rotation : (3, 3) head body rotation, ``room = R @ body + position``.
+    """
+    frame: NDArray[np.float64] = skeleton.head_axes @ np.asarray(rotation, np.float64).T
+    return frame
+
+
+def tpose_positions(
+    skeleton: Skeleton,
+    height: float = 1750.0,
+    *,
+    heading: float = 0.0,
+    origin: tuple[float, float, float] | NDArray[np.float64] = (0.0, 0.0, 0.0),
+) -> NDArray[np.float64]:
+    """(J, 3) float64, mm: the reference pose (``skeleton.tpose``) as a standing 3D T-pose.
+
+    height : mm, the head joint's height above the floor (``tpose`` y = 1 at the head).
+    heading : rad, rotation about the room's +z; at 0 the subject's right is +x, forward +y.
+    origin : mm, the point on the floor between the feet (``tpose`` x = 0.5, y = 0).
+    """
+    if not np.isfinite(height) or height <= 0:
+        raise ValueError(f"height must be a positive number of mm, got {height!r}")
+    c, s = np.cos(heading), np.sin(heading)
+    right = np.array([c, s, 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    t = skeleton.tpose
+    pose: NDArray[np.float64] = (
+        np.asarray(origin, np.float64)
+        + ((t[:, 0] - 0.5) * height)[:, None] * right
+        + (t[:, 1] * height)[:, None] * up
+    )
+    return pose
+
+
+def heading_rotation(skeleton: Skeleton, heading: float) -> NDArray[np.float64]:
+    """(3, 3) head body rotation R for an upright subject facing ``heading`` (rad about +z).
+
+    Built so that ``R @ skeleton.head_axes[k]`` is the subject's right / forward / up.
+    """
+    c, s = np.cos(heading), np.sin(heading)
+    room = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # rows: right, forward, up
+    # R @ head_axes[k] = room[k]  for k = 0..2  <=>  R @ head_axes.T = room.T
+    rot: NDArray[np.float64] = room.T @ skeleton.head_axes  # head_axes is orthogonal
+    return rot
+
 
 def builtin_skeletons() -> tuple[str, ...]:
     """Names of the skeletons shipped with the package."""
@@ -162,6 +228,9 @@ def _build(doc: dict[str, Any], source: str) -> Skeleton:
             chains.setdefault(str(chain or _root_child(n, entries, head_joint)), []).append(
                 index[n]
             )
+    _check_chains(chains, parents, order, source)
+    if len(order) < 2:
+        raise SkeletonError(f"{source}: only the head joint {head_joint!r}; add marker joints")
     return Skeleton(
         name=str(doc.get("name", source)),
         joints=tuple(order),
@@ -198,6 +267,22 @@ def _topological_order(entries: dict[str, dict[str, Any]], root: str, source: st
         stuck = sorted(set(entries) - set(order))
         raise SkeletonError(f"{source}: cycle in parent links among {', '.join(stuck)}")
     return order
+
+
+def _check_chains(
+    chains: dict[str, list[int]], parents: NDArray[np.int64], order: list[str], source: str
+) -> None:
+    """Every joint of a subchain hangs off the head or off an earlier joint of the same chain."""
+    for chain, joints in chains.items():
+        seen: set[int] = set()
+        for j in joints:
+            p = int(parents[j])
+            if p != 0 and p not in seen:
+                raise SkeletonError(
+                    f"{source}: joint {order[j]!r} is in chain {chain!r} but its parent "
+                    f"{order[p]!r} is not (a subchain starts at the head and stays connected)"
+                )
+            seen.add(j)
 
 
 def _root_child(name: str, entries: dict[str, dict[str, Any]], root: str) -> str:
