@@ -58,14 +58,19 @@ class NatsServer:
             self.proc = None
 
 
-@pytest.fixture
-def nats_server() -> Iterator[NatsServer]:
+def running_nats_server() -> Iterator[NatsServer]:
+    """A started server, stopped afterwards (the ``nats_server`` fixtures of several modules)."""
     if not shutil.which("nats-server") and not shutil.which(NATS_SERVER):
         pytest.skip("nats-server is not installed (Debian package nats-server; .ci/apt-packages)")
     server = NatsServer(free_port())
     server.start()
     yield server
     server.stop()
+
+
+@pytest.fixture
+def nats_server() -> Iterator[NatsServer]:
+    yield from running_nats_server()
 
 
 def frame(n: int, subjects: tuple[str, ...] = ("body-1", "body-2")) -> dict[str, Any]:

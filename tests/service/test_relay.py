@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections.abc import Iterator
 
-from test_nats import NatsServer, frame, wait_for
-from test_nats import nats_server as _nats_server_fixture  # noqa: F401 (registers the fixture)
+import pytest
+from test_nats import NatsServer, frame, running_nats_server, wait_for
 from websockets.asyncio.client import connect
 
 from service.messages import hello_message
 from service.nats_bridge import NatsSink
 from service.relay import Relay
 from service.tracking.skeleton import load_skeleton
+
+
+@pytest.fixture
+def nats_server() -> Iterator[NatsServer]:
+    yield from running_nats_server()
 
 
 async def test_relay_serves_the_services_hello_and_frames(nats_server: NatsServer) -> None:
