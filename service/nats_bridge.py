@@ -9,8 +9,9 @@ Subjects (``prefix`` defaults to ``somtrack.v1``):
 - ``<prefix>.all.frames`` -- the whole frame (all subjects and the unlabeled markers), the same
   bytes a WebSocket client without a subscription gets. ``somtrack relay`` listens here, so it
   needs no merging of per-person messages and adds no waiting.
-- ``<prefix>.hello`` -- request/reply: answers with the ``hello`` message (skeleton) when the
-  sink knows the skeleton; a relay asks once at start.
+- ``<prefix>.hello`` -- the ``hello`` message (skeleton), when the sink knows the skeleton:
+  published on every (re)connect, and the reply to a request there; a relay asks once at start
+  and listens for the announcements (the service may start after it, or restart).
 
 Theory of operation: ``publish()`` runs on the service's event loop for every frame and must not
 block, so it only appends to a bounded deque (dropping the oldest, counted) and wakes the sender
@@ -195,6 +196,7 @@ class NatsSink:
         log.info("nats: connected to %s, publishing to %s.*.frames", self.url, self.prefix)
         if self._hello is not None:
             await self._nc.subscribe(hello_subject(self.prefix), cb=self._answer_hello)
+            await self._announce()
         while True:
             await self._wake.wait()
             self._wake.clear()
@@ -216,6 +218,11 @@ class NatsSink:
             n += 1
         self.metrics.published.inc(n)
 
+    async def _announce(self) -> None:
+        """Publish the hello unasked: relays started before this service learn the skeleton."""
+        if self._nc is not None and self._hello is not None:
+            await self._nc.publish(hello_subject(self.prefix), self._hello)
+
     async def _answer_hello(self, msg: Msg) -> None:
         if msg.reply and self._hello is not None:
             await msg.respond(self._hello)
@@ -230,3 +237,4 @@ class NatsSink:
         self.metrics.reconnects.inc()
         self.metrics.connected.set(1)
         log.info("nats: reconnected to %s", self.url)
+        await self._announce()

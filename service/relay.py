@@ -6,11 +6,12 @@ frames out to many clients. It reuses the service's :class:`~service.publisher.P
 (hello, frames, subscriptions, ``/healthz``, ``/metrics``, the viewer).
 
 Theory of operation: the web server starts at once with a ``hello`` built from ``--skeleton``; a
-background task connects to NATS (retrying until it can), asks ``<prefix>.hello`` for the
-service's own hello (which then replaces the local one for new clients) and subscribes to
-``<prefix>.all.frames``. Each NATS message is handed to ``Publisher.publish`` with its bytes
-as the encoding, keeping the service's ``latency_ms`` (receipt -> sent at the service: the
-relay's own hop is on another clock, so ``bench/bench_relay.py`` measures it instead).
+background task connects to NATS (retrying until it can), subscribes to ``<prefix>.all.frames``
+and ``<prefix>.hello`` and asks there for the service's own hello (which then replaces the local
+one for new clients; the service also announces it whenever it connects). Each NATS message is
+handed to ``Publisher.publish`` with its bytes as the encoding, keeping the service's
+``latency_ms`` (receipt -> sent at the service: the relay's own hop is on another clock, so
+``bench/bench_relay.py`` measures it instead).
 """
 
 from __future__ import annotations
@@ -132,14 +133,20 @@ class Relay:
         )
         self.nats_metrics.connected.set(1)
         await nc.subscribe(frames_subject(self.prefix, ALL), cb=self._on_frame)
+        await nc.subscribe(hello_subject(self.prefix), cb=self._on_hello)
         log_event(_log, "relay_subscribed", nats=self.nats_url, prefix=self.prefix)
         try:
-            reply = await nc.request(hello_subject(self.prefix), b"", timeout=1.0)
-            hello = json.loads(reply.data)
-            if hello.get("type") == "hello":
-                self.publisher.hello_text = dumps(hello)
-        except Exception as exc:  # no responder (older service, no skeleton): keep ours
+            await self._on_hello(await nc.request(hello_subject(self.prefix), b"", timeout=1.0))
+        except Exception as exc:  # no responder yet: keep ours until the service announces
             log_event(_log, "relay_hello_local", reason=type(exc).__name__)
+
+    async def _on_hello(self, msg: Msg) -> None:
+        try:
+            hello = json.loads(msg.data)
+        except ValueError:
+            return  # another relay's request (empty payload)
+        if isinstance(hello, dict) and hello.get("type") == "hello":
+            self.publisher.hello_text = dumps(hello)
 
     async def _on_frame(self, msg: Msg) -> None:
         try:
