@@ -24,7 +24,18 @@ from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
-from protocol import Frame, parse_datagram_lenient
+from protocol import Frame
+from protocol.receiver import (
+    DatagramRejected,
+    DuplicateFrame,
+    Event,
+    FrameCounterReset,
+    FrameReceived,
+    FrameReordered,
+    FramesMissed,
+    LineRejected,
+    Receiver,
+)
 from service.logs import RateLimitedLog, get_logger, log_event
 from service.messages import frame_message, frame_to_input
 from service.metrics import Metrics
@@ -82,6 +93,7 @@ class Pending:
     frame: Frame
     received: float
     t0: float
+    resets: int = 0  # counter resets of the source seen so far
 
 
 Publish = Callable[[dict[str, Any], EncodedFrame], None]
@@ -122,6 +134,9 @@ class Pipeline:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._drain_scheduled = False
+        self._resets = 0
+        self._resets_seen = 0
+        self.sequencer = Receiver()
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -152,40 +167,75 @@ class Pipeline:
         if self.recorder is not None:
             self.recorder.write(data)
         p0 = self.clock()
-        parsed = parse_datagram_lenient(data)
+        events = self.sequencer.feed(data, t0)
         metrics.parse_seconds.observe(self.clock() - p0)
-        frame = parsed.frame
-        if frame is None:
-            reason = parsed.issues[0].reason if parsed.issues else "invalid"
-            metrics.datagram_invalid(reason)
-            self.ratelog.event(
+        for event in events:
+            if isinstance(event, FrameReceived):
+                self._accept(event.frame, received, t0)
+            else:
+                self._count(event, addr)
+
+    def _accept(self, frame: Frame, received: float, t0: float) -> None:
+        self.last_datagram = t0
+        self.last_frame = frame.frame
+        self._arrivals.append(t0)
+        if self._slot.put(Pending(frame, received, t0, self._resets)) is not None:
+            self.metrics.frame_dropped("stale")
+        if not self.threaded and not self._drain_scheduled and self._loop is not None:
+            self._drain_scheduled = True
+            self._loop.call_soon(self._drain)
+
+    def _count(self, event: Event, addr: tuple[str, int]) -> None:
+        """Counters and (rate-limited) log lines for everything that is not a new frame."""
+        metrics, log = self.metrics, self.ratelog
+        if isinstance(event, DatagramRejected):
+            metrics.datagram_invalid(event.reason)
+            detail = event.issues[-1].message if event.issues else ""
+            log.event(
                 "datagram_invalid",
-                reason,
-                reason=reason,
+                event.reason,
+                reason=event.reason,
                 source=addr[0],
-                bytes=len(data),
-                detail=parsed.issues[0].message if parsed.issues else "",
+                bytes=event.size,
+                detail=detail,
             )
-            return
-        for issue in parsed.issues:
+        elif isinstance(event, LineRejected):
+            issue = event.issue
             metrics.line_invalid(issue.kind)
-            self.ratelog.event(
+            log.event(
                 "line_invalid",
                 f"line:{issue.kind}:{issue.reason}",
                 kind=issue.kind,
                 reason=issue.reason,
-                frame=frame.frame,
+                frame=event.frame,
                 line=issue.line,
                 detail=issue.message,
             )
-        self.last_datagram = t0
-        self.last_frame = frame.frame
-        self._arrivals.append(t0)
-        if self._slot.put(Pending(frame, received, t0)) is not None:
-            metrics.frame_dropped("stale")
-        if not self.threaded and not self._drain_scheduled and self._loop is not None:
-            self._drain_scheduled = True
-            self._loop.call_soon(self._drain)
+        elif isinstance(event, FramesMissed):
+            metrics.frame_dropped("missed", event.count)
+            log.event(
+                "frames_missed",
+                "missed",
+                logging.INFO,
+                after=event.after,
+                before=event.before,
+                count=event.count,
+            )
+        elif isinstance(event, DuplicateFrame):
+            metrics.frame_dropped("duplicate")
+            log.event("frame_duplicate", "duplicate", logging.INFO, frame=event.frame.frame)
+        elif isinstance(event, FrameReordered):
+            metrics.frame_dropped("reordered")
+            log.event(
+                "frame_reordered",
+                "reordered",
+                logging.INFO,
+                frame=event.frame.frame,
+                latest=event.latest,
+            )
+        elif isinstance(event, FrameCounterReset):
+            self._resets += 1
+            log_event(_log, "frame_counter_reset", previous=event.previous, frame=event.frame)
 
     def _drain(self) -> None:
         self._drain_scheduled = False
@@ -226,6 +276,9 @@ class Pipeline:
     def _track(self, item: Pending) -> tuple[dict[str, Any], EncodedFrame] | None:
         metrics, clock = self.metrics, self.clock
         try:
+            if item.resets != self._resets_seen:  # the source restarted: forget the subjects
+                self._resets_seen = item.resets
+                self.tracker.reset()
             inputs = self._only_heads(frame_to_input(item.frame))
             s0 = clock()
             result = self.tracker.update(inputs)

@@ -11,19 +11,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
+from protocol.errors import RecordingError
+from protocol.recording import RecordingWriter
 from service.logs import get_logger, log_event
 
 _log = get_logger("recorder")
 
 
-def _open_writer(path: Path) -> Any:
-    from protocol.recording import RecordingWriter
-
-    writer = RecordingWriter(path)
-    enter = getattr(writer, "__enter__", None)
-    return enter() if enter is not None else writer
+def _open_writer(path: Path) -> RecordingWriter:
+    return RecordingWriter(path)
 
 
 class RotatingRecorder:
@@ -43,7 +40,8 @@ class RotatingRecorder:
         self.clock = clock
         self.files: list[Path] = []
         self.datagrams = 0
-        self._writer: Any = None
+        self.skipped = 0
+        self._writer: RecordingWriter | None = None
         self._bytes = 0
         self._opened = 0.0
         self._open()
@@ -67,11 +65,8 @@ class RotatingRecorder:
         writer, self._writer = self._writer, None
         if writer is None:
             return
-        exit_ = getattr(writer, "__exit__", None)
-        if exit_ is not None:
-            exit_(None, None, None)
-        else:
-            writer.close()
+        writer.flush()
+        writer.close()
         log_event(_log, "recording_closed", path=str(self.files[-1]), bytes=self._bytes)
 
     def write(self, datagram: bytes) -> None:
@@ -83,7 +78,11 @@ class RotatingRecorder:
         ):
             self._close_writer()
             self._open()
-        self._writer.write(datagram)
+        try:
+            self._writer.write(datagram)
+        except RecordingError:  # not a DTrack frame: the .dtrack format cannot hold it
+            self.skipped += 1
+            return
         self._bytes += len(datagram)
         self.datagrams += 1
 
