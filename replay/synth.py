@@ -1,0 +1,332 @@
+"""Synthetic scenarios: subjects, motions and conditions (dropouts, occlusion, ghosts, crowds).
+
+Theory of operation: a :class:`Scene` is built once from ``(scenario, seed, place)``: the
+subjects (a random :class:`~replay.body.BodyModel` each, a motion, a placement, a head body id)
+and the condition switches. :meth:`Scene.take` evaluates any span of absolute time ``t`` into a
+:class:`~replay.stream.Take`: motions are pure functions of ``t``, and random events (dropouts,
+ghost reflections, stray-marker flickers) are drawn per 10 s *event block* from
+``default_rng([seed, salt, block])``, so a chunk only needs the blocks it touches. Sensor noise
+is drawn per chunk from ``default_rng([seed, salt, first frame index])``; with the same rate and
+chunking the stream is byte-identical for a seed.
+
+Markers of the subject are visible from frame 0 (dropouts begin after 1 s, the arm occlusion at
+3 s); ghosts may be there from the start, as on a real system.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from replay.body import JOINTS, BodyModel, FloatArray, pose_markers
+from replay.motions import EXTENT, MOTIONS, walk
+from replay.stream import Take, apply_placement, place_transform
+
+SENSOR_NOISE_MM = 0.3
+EVENT_BLOCK_S = 10.0
+VOLUME_MM = (2800.0, 3800.0, 2200.0)  # x width, y depth, z height of the capture volume
+ARM = ("shoulder", "elbow", "wrist", "hand", "tip")
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """What a scenario name stands for: one motion per subject plus condition switches."""
+
+    description: str
+    motions: tuple[str, ...]
+    dropouts: bool = False
+    arm_occlusion: bool = False
+    ghosts: bool = False
+    layout: str = "single"  # "single" | "circle" (walkers on one circle) | "quadrants"
+
+
+_SCENARIOS: dict[str, Scenario] = {
+    "tpose": Scenario("T-pose held, with breathing sway", ("tpose",)),
+    "walk": Scenario("walking a 1.1 m circle at ~1.1 m/s", ("walk",)),
+    "arm-raise": Scenario("arms raised sideways, then forward, one at a time", ("arm-raise",)),
+    "wave": Scenario("waving, right hand then left, forearm swinging at 2 Hz", ("wave",)),
+    "reach": Scenario("reaching for random targets in front, leaning in", ("reach",)),
+    "turn": Scenario("turning in place at ~60 deg/s with small steps", ("turn",)),
+    "crouch": Scenario("squatting down and up every 5 s", ("crouch",)),
+    "device": Scenario("using a hand-held device: hands together, head down", ("device",)),
+    "stand-up": Scenario(
+        "standing up from a random pose (sitting, bent, arms anywhere)", ("stand-up",)
+    ),
+    "dropouts": Scenario(
+        "walk with random short dropouts (0.05-0.5 s) of every marker", ("walk",), dropouts=True
+    ),
+    "arm-occlusion": Scenario(
+        "reach with a 2 s occlusion of a whole arm every 12 s (first at 3 s)",
+        ("reach",),
+        arm_occlusion=True,
+    ),
+    "ghosts": Scenario(
+        "walk with 0-3 ghosts a frame: short reflections near the body + a stray marker",
+        ("walk",),
+        ghosts=True,
+    ),
+    "two-people": Scenario(
+        "two people walking on one circle, half a lap apart", ("walk", "walk"), layout="circle"
+    ),
+    "crowd": Scenario(
+        "four people in place (wave, reach, turn, device), one per quadrant",
+        ("wave", "reach", "turn", "device"),
+        layout="quadrants",
+    ),
+    "stress": Scenario(
+        "walk with dropouts, the 2 s arm occlusion and ghosts together",
+        ("walk",),
+        dropouts=True,
+        arm_occlusion=True,
+        ghosts=True,
+    ),
+}
+
+#: Scenario name -> one-line description (``somtrack replay --list``).
+SCENARIOS: dict[str, str] = {name: s.description for name, s in _SCENARIOS.items()}
+
+
+class ScenarioError(ValueError):
+    """An unknown scenario name or placement; the message lists the valid ones."""
+
+
+@dataclass(frozen=True, slots=True)
+class Subject:
+    """One synthetic person: dimensions, motion, placement (heading rad, offset (2,) mm)."""
+
+    body: BodyModel
+    motion: str
+    body_id: int
+    heading: float
+    offset: FloatArray
+    seed: int
+    phase: float = 0.0  # walk: start angle on the circle
+
+
+@dataclass
+class Scene:
+    """A scenario instantiated for one seed; see the module docstring."""
+
+    scenario: str
+    seed: int = 0
+    place: str | None = None
+    subjects: list[Subject] = field(init=False)
+    spec: Scenario = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.scenario not in _SCENARIOS:
+            raise ScenarioError(
+                f"unknown scenario {self.scenario!r}; choose one of {', '.join(_SCENARIOS)}"
+            )
+        if self.place not in (None, "center", "random"):
+            raise ScenarioError(f"place must be 'center' or 'random', got {self.place!r}")
+        self.spec = _SCENARIOS[self.scenario]
+        self.subjects = self._make_subjects()
+
+    def _make_subjects(self) -> list[Subject]:
+        rng = np.random.default_rng([self.seed, 1])
+        rand = self.place == "random"
+        n = len(self.spec.motions)
+        out = []
+        whole_heading, whole_offset = place_transform(rng, EXTENT["walk"], VOLUME_MM[:2])
+        for i, motion in enumerate(self.spec.motions):
+            body = BodyModel.random(rng)
+            heading, offset, phase = 0.0, np.zeros(2), 0.0
+            if self.spec.layout == "quadrants":
+                qx, qy = (-1) ** (i % 2), (-1) ** (i // 2)
+                offset = np.array([qx * (VOLUME_MM[0] / 2 - 600), qy * (VOLUME_MM[1] / 2 - 700)])
+                heading = float(np.arctan2(-offset[0], offset[1])) + np.pi  # face the centre
+                if rand:
+                    heading += float(rng.uniform(-1.0, 1.0))
+                    offset = offset + rng.uniform(-150.0, 150.0, 2)
+            elif self.spec.layout == "circle":
+                phase = 2 * np.pi * i / n
+                if rand:
+                    heading, offset = whole_heading, whole_offset
+            elif rand:
+                heading, offset = place_transform(rng, EXTENT[motion], VOLUME_MM[:2])
+            out.append(Subject(body, motion, i, heading, offset, self.seed * 1000 + i, phase))
+        return out
+
+    @property
+    def multi_subject(self) -> bool:
+        return len(self.subjects) > 1
+
+    def slot_layout(self) -> tuple[tuple[str | None, ...], tuple[int | None, ...]]:
+        """Per-slot joint labels and owners: 18 markers per subject, then the ghost slots."""
+        labels: list[str | None] = []
+        owners: list[int | None] = []
+        for s in self.subjects:
+            labels += list(JOINTS[1:])
+            owners += [s.body_id] * (len(JOINTS) - 1)
+        n_ghost = GHOST_SLOTS if self.spec.ghosts else 0
+        return tuple(labels + [None] * n_ghost), tuple(owners + [None] * n_ghost)
+
+    def take(self, t: FloatArray, chunk_index: int = 0) -> Take:
+        """Evaluate the scene at times ``t`` (T,) s; ``chunk_index`` seeds the sensor noise."""
+        n = len(t)
+        per = len(JOINTS) - 1
+        labels, owners = self.slot_layout()
+        markers = np.full((n, len(labels), 3), np.nan)
+        body_pos = np.zeros((n, len(self.subjects), 3))
+        body_rot = np.zeros((n, len(self.subjects), 3, 3))
+        joints_all = []
+        for i, s in enumerate(self.subjects):
+            if s.motion == "walk":
+                pose = walk(t, s.seed, s.body, phase=s.phase)
+            else:
+                pose = MOTIONS[s.motion](t, s.seed, s.body)
+            pos, rot = pose_markers(s.body, pose)
+            pos, rot2 = apply_placement(s.heading, s.offset, pos, rot)
+            assert rot2 is not None
+            joints_all.append(pos)
+            markers[:, i * per : (i + 1) * per] = pos[:, 1:]
+            body_pos[:, i] = pos[:, 0]
+            body_rot[:, i] = rot2
+        noise = np.random.default_rng([self.seed, 2, chunk_index])
+        markers += noise.normal(0.0, SENSOR_NOISE_MM, markers.shape)
+        body_pos += noise.normal(0.0, SENSOR_NOISE_MM, body_pos.shape)
+        hidden = np.zeros(markers.shape[:2], bool)
+        for i, s in enumerate(self.subjects):
+            cols = slice(i * per, (i + 1) * per)
+            if self.spec.dropouts:
+                hidden[:, cols] |= self._dropouts(t, s)
+            if self.spec.arm_occlusion:
+                hidden[:, cols] |= _arm_occlusion(t, s.body_id)
+        markers[hidden] = np.nan
+        if self.spec.ghosts:
+            markers[:, -GHOST_SLOTS:] = self._ghosts(t, np.stack(joints_all, axis=1))
+        return Take(
+            t=t,
+            markers=markers,
+            labels=labels,
+            owners=owners,
+            body_ids=tuple(s.body_id for s in self.subjects),
+            body_positions=body_pos,
+            body_rotations=body_rot,
+        )
+
+    def _blocks(self, t: FloatArray) -> range:
+        if not len(t):
+            return range(0)
+        return range(int(t[0] // EVENT_BLOCK_S) - 1, int(t[-1] // EVENT_BLOCK_S) + 1)
+
+    def _dropouts(self, t: FloatArray, s: Subject) -> NDArray[np.bool_]:
+        """(T, 18) bool: random dropouts, ~0.25 per marker and second, 0.05-0.5 s each."""
+        per = len(JOINTS) - 1
+        hidden = np.zeros((len(t), per), bool)
+        for block in self._blocks(t):
+            rng = np.random.default_rng([self.seed, 3, s.body_id, block & 0x7FFFFFFF])
+            count = rng.poisson(0.25 * EVENT_BLOCK_S, per)
+            for slot, k in enumerate(count.tolist()):
+                start = block * EVENT_BLOCK_S + rng.uniform(0, EVENT_BLOCK_S, k)
+                end = start + rng.uniform(0.05, 0.5, k)
+                for a, b in zip(start.tolist(), end.tolist(), strict=True):
+                    if a >= 1.0:  # markers are all visible for the first second
+                        hidden[(t >= a) & (t < b), slot] = True
+        return hidden
+
+    def _ghosts(self, t: FloatArray, joints: FloatArray) -> FloatArray:
+        """(T, GHOST_SLOTS, 3): two reflection slots near the bodies and one stray marker.
+
+        joints : (T, S, 19, 3) mm, every subject's markers (head included) before occlusion.
+        Reflections: off 0.1-1.0 s, on 0.03-0.3 s, at 30-120 mm from a random marker and moving
+        with it; events end at their block's end so one slot never holds two at once. The stray
+        is fixed (a reflective object in the room) and flickers off for 0.05-0.2 s now and then.
+        """
+        out = np.full((len(t), GHOST_SLOTS, 3), np.nan)
+        for block in self._blocks(t):
+            rng = np.random.default_rng([self.seed, 4, block & 0x7FFFFFFF])
+            b0, b1 = block * EVENT_BLOCK_S, (block + 1) * EVENT_BLOCK_S
+            for slot in range(GHOST_SLOTS - 1):
+                at = b0 + rng.uniform(0.1, 1.0)
+                while at < b1:
+                    end = min(at + rng.uniform(0.03, 0.3), b1)
+                    who = int(rng.integers(joints.shape[1]))
+                    joint = int(rng.integers(joints.shape[2]))
+                    direction = rng.normal(size=3)
+                    offset = direction / np.linalg.norm(direction) * rng.uniform(30.0, 120.0)
+                    sel = (t >= at) & (t < end)
+                    out[sel, slot] = joints[sel, who, joint] + offset
+                    out[sel, slot, 2] = np.abs(
+                        out[sel, slot, 2]
+                    )  # reflections stay above the floor
+                    at = end + rng.uniform(0.1, 1.0)
+            flicker_at = b0 + rng.uniform(0, EVENT_BLOCK_S)
+            flicker = (t >= flicker_at) & (t < flicker_at + rng.uniform(0.05, 0.2))
+            sel = (t >= b0) & (t < b1) & ~flicker
+            out[sel, -1] = self._stray
+        return out
+
+    @property
+    def _stray(self) -> FloatArray:
+        rng = np.random.default_rng([self.seed, 5])
+        x, y = (rng.uniform(-0.45, 0.45, 2) * VOLUME_MM[:2]).tolist()
+        return np.array([x, y, rng.uniform(0.0, 1200.0)])
+
+
+GHOST_SLOTS = 3  # two short-lived reflections + one persistent stray: 0-3 ghosts a frame
+
+
+def _arm_occlusion(t: FloatArray, body_id: int) -> NDArray[np.bool_]:
+    """(T, 18) bool: the whole left (then right, alternating) arm hidden for 2 s every 12 s.
+
+    The first occlusion starts at 3 s (+1.5 s per extra subject, so people differ).
+    """
+    hidden = np.zeros((len(t), len(JOINTS) - 1), bool)
+    rel = t - 3.0 - 1.5 * body_id
+    cycle = np.floor(rel / 12.0)
+    active = (rel >= 0) & (rel - 12.0 * cycle < 2.0)
+    for side, parity in (("l", 0), ("r", 1)):
+        cols = [JOINTS.index(f"{side}_{j}") - 1 for j in ARM]
+        on = active & (np.mod(cycle, 2) == parity)
+        hidden[np.ix_(on, cols)] = True
+    return hidden
+
+
+def frame_times(rate: float, start: int, count: int) -> FloatArray:
+    """(count,) s: the times of frames ``start .. start+count-1`` at ``rate`` Hz."""
+    out: FloatArray = (start + np.arange(count)) / rate
+    return out
+
+
+def iter_takes(scene: Scene, rate: float, chunk_s: float = 2.0) -> Iterator[Take]:
+    """Endless consecutive chunks of ``scene`` at ``rate`` Hz, ``chunk_s`` s each."""
+    size = max(1, round(rate * chunk_s))
+    k = 0
+    while True:
+        yield scene.take(frame_times(rate, k * size, size), chunk_index=k)
+        k += 1
+
+
+def generate(
+    scenario: str, *, duration: float, rate: float = 60.0, seed: int = 0, place: str | None = None
+) -> Take:
+    """The whole ``duration`` (s) of a scenario as one :class:`Take` (arrays for offline use).
+
+    The same (scenario, seed, place, rate) gives the same arrays as the streamed source.
+    """
+    scene = Scene(scenario, seed, place)
+    total = round(duration * rate)
+    parts = []
+    for take in iter_takes(scene, rate):
+        parts.append(take)
+        if sum(len(p) for p in parts) >= total:
+            break
+    return _concat(parts, total)
+
+
+def _concat(parts: list[Take], total: int) -> Take:
+    first = parts[0]
+    return Take(
+        t=np.concatenate([p.t for p in parts])[:total],
+        markers=np.concatenate([p.markers for p in parts])[:total],
+        labels=first.labels,
+        owners=first.owners,
+        body_ids=first.body_ids,
+        body_positions=np.concatenate([p.body_positions for p in parts])[:total],
+        body_rotations=np.concatenate([p.body_rotations for p in parts])[:total],
+    )
