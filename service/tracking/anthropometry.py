@@ -62,8 +62,9 @@ STATURE_RATIOS: dict[str, float] = {
 }
 
 # The head joint is the head body, which sits on the head (a headband or glasses target), not on
-# the vertex: its height is about this fraction of stature (Winter: eye level 0.936).
-HEAD_BODY_RATIO = 0.94
+# the vertex: its height is about this fraction of stature (between eye level, 0.936, and the
+# acromion line, 0.818, plus the neck).
+HEAD_BODY_RATIO = 0.93
 
 WIDE_SEGMENTS = frozenset({("shoulder", "elbow"), ("pelvis", "knee")})
 WIDE_TOLERANCE = 0.15

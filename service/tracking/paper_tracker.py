@@ -77,7 +77,9 @@ class PaperTracker:
     ``iterations`` the SOM's parameters; ``gate`` (mm) the farthest a marker may be from its
     neuron to be labeled; ``min_measured`` fraction of joints below which a frame is bad;
     ``lost_after`` (s) bad frames before the subject is lost; ``head_ids`` the 6d bodies that are
-    heads (None: every tracked body); ``constraints`` the tree's additional constraints.
+    heads (None: every tracked body); ``constraints`` the tree's additional constraints;
+    ``stimulus_gate`` (mm) present only markers that near a neuron to the SOM (None: all, as the
+    paper does).
     """
 
     def __init__(
@@ -96,6 +98,7 @@ class PaperTracker:
         lost_after: float = 0.5,
         head_ids: tuple[int, ...] | None = None,
         constraints: bool = True,
+        stimulus_gate: float | None = None,
     ) -> None:
         if init not in METHODS:
             raise ValueError(f"unknown init method {init!r}; use one of {', '.join(METHODS)}")
@@ -116,6 +119,7 @@ class PaperTracker:
         self.lost_after = lost_after
         self.head_ids = head_ids
         self.constraints = constraints
+        self.stimulus_gate = stimulus_gate
         self._new_som().fit(np.zeros((skeleton.n_joints, 3)))  # validates the SOM parameters
         self.reset()
 
@@ -134,6 +138,7 @@ class PaperTracker:
             epsilon_others=self.epsilon_others,
             sigma=self.sigma,
             iterations=self.iterations,
+            stimulus_gate=self.stimulus_gate,
         )
 
     # -- the Tracker protocol ---------------------------------------------------------------

@@ -296,9 +296,13 @@ def _tpose(j: dict[str, Any], name: str, source: str) -> tuple[float, float]:
     if (
         not isinstance(value, list)
         or len(value) != 2
-        or not all(isinstance(v, int | float) for v in value)
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     ):
         raise SkeletonError(f"{source}: joint {name!r} needs tpose = [x, y], got {value!r}")
+    if not all(0.0 <= float(v) <= 1.0 for v in value):
+        raise SkeletonError(
+            f"{source}: joint {name!r} tpose = {value!r} is outside the normalized range 0..1"
+        )
     return float(value[0]), float(value[1])
 
 

@@ -66,6 +66,7 @@ class SelfOrganizingMap:
         sigma_others: float | None = None,
         iterations: int = 4,
         tolerance: float = 0.5,
+        stimulus_gate: float | None = None,
     ) -> None:
         self.epsilon = epsilon
         self.epsilon_others = epsilon_others
@@ -73,6 +74,7 @@ class SelfOrganizingMap:
         self.sigma_others = sigma_others
         self.iterations = iterations
         self.tolerance = tolerance
+        self.stimulus_gate = stimulus_gate
 
     def _check(self) -> None:
         for name in ("epsilon", "epsilon_others"):
@@ -112,10 +114,21 @@ class SelfOrganizingMap:
         s_other = self.sigma if self.sigma_others is None else self.sigma_others
         return self.epsilon, self.epsilon_others, 1.0 / (2.0 * s_other**2)
 
+    def _stimuli(self, markers: FloatArray) -> FloatArray:
+        x = np.asarray(markers, np.float64).reshape(-1, 3)
+        if self.stimulus_gate is None or not len(x):
+            return x
+        free = self.prototypes_[~self.fixed_]
+        if not len(free):
+            return x
+        near = pairwise_sq_distances(x, free).min(axis=1) <= self.stimulus_gate**2
+        out: FloatArray = x[near]
+        return out
+
     def adapt(self, markers: FloatArray, iterations: int | None = None) -> FloatArray:
         """Adapt to one frame's markers (n, 3) mm (finite rows); returns ``prototypes_``."""
         m = self.prototypes_
-        x_all = np.asarray(markers, np.float64).reshape(-1, 3)
+        x_all = self._stimuli(markers)
         n_iter = self.iterations if iterations is None else iterations
         self.n_iter_ = 0
         if len(x_all) == 0 or self.fixed_.all():
@@ -150,7 +163,7 @@ class SelfOrganizingMap:
         eps_b, eps_o, k_o = self._rates()
         n_iter = self.iterations if iterations is None else iterations
         self.n_iter_ = 0
-        pts = [list(map(float, row)) for row in np.asarray(markers, np.float64).reshape(-1, 3)]
+        pts = [list(map(float, row)) for row in self._stimuli(markers)]
         if not pts or self.fixed_.all():
             return self.prototypes_
         previous = math.inf

@@ -1,0 +1,107 @@
+"""Tree-based initialization (paper 4.3): costs, pruning, node budget, the extra constraints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.tracking.anthropometry import lengths_from_positions
+from service.tracking.skeleton import Skeleton, tpose_positions
+from service.tracking.tree_init import TreeInitializer
+
+from .poses import Pose, bend_pose, make_pose
+
+
+def _bent(sk: Skeleton, rng: np.random.Generator, ghosts: int = 0) -> tuple[Pose, object]:
+    heading = rng.uniform(-np.pi, np.pi)
+    base = tpose_positions(sk, rng.uniform(1550, 1900), heading=heading)
+    lengths = lengths_from_positions(sk, base)
+    joints = bend_pose(sk, base, rng)
+    return make_pose(sk, joints=joints, heading=heading, rng=rng, noise=5.0, ghosts=ghosts), lengths
+
+
+def test_bent_poses_with_constraints_are_labeled(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(5)
+    right = 0
+    for _ in range(40):
+        pose, lengths = _bent(paper19, rng, ghosts=2)
+        tree = TreeInitializer(paper19, lengths).fit(
+            pose.markers, pose.head_position, pose.head_rotation
+        )
+        right += tree.marker_index_.tolist() == pose.labels().tolist()
+        used = tree.marker_index_[tree.marker_index_ >= 0]
+        assert len(set(used.tolist())) == len(used)  # a marker in one subchain only
+    assert right >= 37
+
+
+def test_without_constraints_chains_may_share_markers(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(5)
+    shared = right_with = right_without = 0
+    for _ in range(40):
+        pose, lengths = _bent(paper19, rng, ghosts=2)
+        args = (pose.markers, pose.head_position, pose.head_rotation)
+        free = TreeInitializer(paper19, lengths, constraints=False).fit(*args)
+        used = free.marker_index_[free.marker_index_ >= 0]
+        shared += len(set(used.tolist())) < len(used)
+        right_without += free.marker_index_.tolist() == pose.labels().tolist()
+        right_with += (
+            TreeInitializer(paper19, lengths).fit(*args).marker_index_.tolist()
+            == pose.labels().tolist()
+        )
+    assert shared > 0
+    assert right_with > right_without
+
+
+def test_pruning_and_budget(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(9)
+    pose, lengths = _bent(paper19, rng)
+    args = (pose.markers, pose.head_position, pose.head_rotation)
+    tree = TreeInitializer(paper19, lengths).fit(*args)
+    n = len(pose.markers)
+    unpruned = sum(n - d for joints in paper19.chains.values() for d in range(len(joints)))
+    assert 0 < tree.nodes_expanded_ < unpruned  # pruning keeps far fewer than one level's worth
+    assert tree.nodes_evaluated_ > tree.nodes_expanded_
+    assert not tree.truncated_
+    tight = TreeInitializer(paper19, lengths, node_budget=8).fit(*args)
+    assert tight.truncated_
+    assert tight.nodes_expanded_ <= 8
+    assert not tight.success_
+    wide = TreeInitializer(paper19, lengths, prune=4.0).fit(*args)
+    assert wide.nodes_expanded_ > tree.nodes_expanded_
+    assert wide.marker_index_.tolist() == tree.marker_index_.tolist()
+
+
+def test_left_and_right_come_from_the_head(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(1)
+    pose, lengths = _bent(paper19, rng)
+    heading = np.arctan2(pose.head_rotation[1, 0], pose.head_rotation[0, 0])
+    from service.tracking.skeleton import heading_rotation
+
+    turned = heading_rotation(paper19, heading + np.pi)
+    tree = TreeInitializer(paper19, lengths).fit(pose.markers, pose.head_position, turned)
+    assert tree.marker_index_.tolist() == pose.labels()[paper19.mirror()].tolist()
+
+
+def test_missing_markers_fail_cleanly(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(2)
+    pose, lengths = _bent(paper19, rng)
+    keep = pose.truth != paper19.index("l_wrist")
+    tree = TreeInitializer(paper19, lengths).fit(
+        pose.markers[keep], pose.head_position, pose.head_rotation
+    )
+    assert not tree.success_
+    assert tree.cost_ == float("inf")
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"prune": 0.0}, "prune must be > 0, got 0.0"),
+        ({"node_budget": 0}, "node_budget must be an int >= 1, got 0"),
+        ({"k_best": 0}, "k_best must be an int >= 1, got 0"),
+    ],
+)
+def test_bad_parameters(paper19: Skeleton, kw: dict[str, float], message: str) -> None:
+    lengths = lengths_from_positions(paper19, tpose_positions(paper19))
+    with pytest.raises(ValueError, match=message):
+        TreeInitializer(paper19, lengths, **kw).fit(np.zeros((20, 3)), np.zeros(3), np.eye(3))
