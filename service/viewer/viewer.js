@@ -234,13 +234,25 @@ function sumMetric(text, name) {
   return total;
 }
 
+// /healthz of the service: {status, source: {alive, frame_rate_hz, last_frame, ...}, tracker};
+// of a relay: {status, source: "nats URL subject", ...}. Anything else is shown as it comes.
 function describeSource(h) {
   if (!h) return "–";
-  const src = h.source ?? h.udp ?? h.nats ?? null;
-  let text = typeof src === "object" && src !== null
-    ? Object.entries(src).map(([k, v]) => `${k}: ${v}`).join(", ")
-    : String(src ?? "–");
-  if (h.status) text = `${text} (${h.status})`;
+  const src = h.source;
+  let text;
+  if (src && typeof src === "object") {
+    const parts = [src.alive === false ? "no data" : src.alive ? "receiving" : null];
+    if (src.address) parts.push(src.address);
+    if (src.frame_rate_hz != null) parts.push(`${Number(src.frame_rate_hz).toFixed(0)} Hz`);
+    if (src.last_datagram_age_s != null && src.alive === false) {
+      parts.push(`last ${Number(src.last_datagram_age_s).toFixed(0)} s ago`);
+    }
+    text = parts.filter(Boolean).join(" · ");
+  } else {
+    text = String(src ?? "–");
+  }
+  if (h.tracker && h.tracker.kind) text += ` · ${h.tracker.kind} tracker`;
+  if (h.status && h.status !== "ok") text += ` (${h.status})`;
   return text;
 }
 
