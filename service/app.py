@@ -58,6 +58,7 @@ class Service:
             self.metrics,
             sinks=self.sinks,
             max_clients=settings.max_clients,
+            send_buffer=settings.client_send_buffer,
             clock=clock,
         )
         self.pipeline = Pipeline(

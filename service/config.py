@@ -111,6 +111,9 @@ class Settings(BaseSettings):
     )
     max_message_bytes: int = Field(4096, ge=64, le=1 << 20, description="client message cap")
     max_clients: int = Field(256, ge=1)
+    client_send_buffer: int = Field(
+        256 * 1024, ge=0, description="kernel send buffer per client, bytes (0: OS autotuning)"
+    )
     tracker_thread: bool = Field(True, description="run the tracker in a worker thread")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["kv", "json"] = "kv"

@@ -81,6 +81,7 @@ class WebServer:
             server_header=f"somtrack/{__version__}",
             ping_interval=20,
             ping_timeout=20,
+            close_timeout=2,
         )
         sock = next(iter(self._server.sockets))
         self.port = int(sock.getsockname()[1])

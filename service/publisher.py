@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import socket
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -109,12 +110,14 @@ class Publisher:
         *,
         sinks: Iterable[FrameSink] = (),
         max_clients: int = 256,
+        send_buffer: int = 0,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.hello_text = dumps(hello)
         self.metrics = metrics
         self.sinks = list(sinks)
         self.max_clients = max_clients
+        self.send_buffer = send_buffer
         self.clock = clock
         self.clients: set[Client] = set()
         self.frames_published = 0
@@ -173,6 +176,8 @@ class Publisher:
             await ws.close(1013, "too many clients")
             return
         client = Client(ws, subscription)
+        if self.send_buffer:
+            _limit_send_buffer(ws, self.send_buffer)
         await ws.send(self.hello_text)
         self.clients.add(client)
         self.metrics.ws_clients.set(len(self.clients))
@@ -236,6 +241,15 @@ class Publisher:
         self._closing = True
         clients = list(self.clients)
         await asyncio.gather(*(c.ws.close(code, reason) for c in clients), return_exceptions=True)
+
+
+def _limit_send_buffer(ws: ServerConnection, size: int) -> None:
+    """Cap the kernel buffer of a client: a stalled client then blocks its sender (and skips
+    frames) after ``size`` bytes instead of after the OS's autotuned megabytes of stale frames."""
+    sock = ws.transport.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, size)
 
 
 def _describe(client: Client) -> dict[str, Any]:
