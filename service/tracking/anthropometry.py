@@ -70,6 +70,7 @@ WIDE_SEGMENTS = frozenset({("shoulder", "elbow"), ("pelvis", "knee")})
 WIDE_TOLERANCE = 0.15
 TOLERANCE = 0.05
 TOLERANCE_FLOOR = 15.0  # mm
+ESTIMATED_TOLERANCE = 0.15
 
 
 class AnthropometryError(ValueError):
@@ -223,8 +224,14 @@ def _segment_table(a: Anthropometry) -> dict[tuple[str, str], float]:
     }
 
 
-def segment_lengths(skeleton: Skeleton, anthropometry: Anthropometry) -> SegmentLengths:
+def segment_lengths(
+    skeleton: Skeleton, anthropometry: Anthropometry, *, estimated: bool = False
+) -> SegmentLengths:
     """Reference lengths with tolerances for every segment of ``skeleton``.
+
+    ``estimated``: the measurements are ratios of body height, not taken on the subject; people
+    differ from the mean proportions by ~10 %, so every tolerance is at least
+    ``ESTIMATED_TOLERANCE`` x length + the floor.
 
     Joint names are matched without their ``l_`` / ``r_`` prefix (both sides get the right
     side's values). Raises AnthropometryError for a segment the 13 measurements do not cover.
@@ -241,10 +248,9 @@ def segment_lengths(skeleton: Skeleton, anthropometry: Anthropometry) -> Segment
             )
         length = table[key]
         lengths.append(length)
-        if key in WIDE_SEGMENTS:
-            tols.append(WIDE_TOLERANCE * length)
-        else:
-            tols.append(TOLERANCE * length + TOLERANCE_FLOOR)
+        tol = WIDE_TOLERANCE * length if key in WIDE_SEGMENTS else TOLERANCE * length
+        floor = ESTIMATED_TOLERANCE * length if estimated else 0.0
+        tols.append(max(tol, floor) + (TOLERANCE_FLOOR if key not in WIDE_SEGMENTS else 0.0))
     return _by_child(skeleton, np.array(lengths), np.array(tols))
 
 

@@ -54,8 +54,10 @@ def reference_lengths(
     skeleton: Skeleton, anthropometry: Anthropometry | None, head_position: FloatArray
 ) -> SegmentLengths:
     """Lengths from measurements, or estimated from the head body's height (room z, mm)."""
-    a = anthropometry if anthropometry is not None else estimate_from_head(float(head_position[2]))
-    return segment_lengths(skeleton, a)
+    if anthropometry is not None:
+        return segment_lengths(skeleton, anthropometry)
+    estimate = estimate_from_head(float(head_position[2]))
+    return segment_lengths(skeleton, estimate, estimated=True)
 
 
 def initialize(

@@ -1,0 +1,137 @@
+"""somtrack label / eval end to end on recordings generated at test time."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from protocol.recording import RecordingWriter, TruthFrame, TruthWriter
+from replay.sources import open_source
+from service import cli
+from service.cli import main
+
+
+@pytest.fixture(autouse=True)
+def _only_offline_commands(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Build the CLI from service.offline alone: other parts' commands cannot break these tests."""
+    monkeypatch.setattr(cli, "COMMAND_MODULES", ("service.offline",))
+
+
+def _record(spec: str, tmp_path: Path, duration: float, **kw: object) -> tuple[Path, Path]:
+    rec, truth = tmp_path / "in.dtrack", tmp_path / "in.truth.jsonl"
+    source = open_source(spec, duration=duration, **kw)  # type: ignore[arg-type]
+    with RecordingWriter(rec) as w, TruthWriter(truth) as t:
+        for item in source:
+            w.write(item.datagram)
+            assert item.truth is not None
+            t.write(item.truth)
+    return rec, truth
+
+
+def _lines(path: Path) -> list[dict[str, object]]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_label_then_eval_a_tpose(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec, truth = _record("synth:tpose", tmp_path, 1.0, seed=2, place="random")
+    out = tmp_path / "out.jsonl"
+    assert main(["label", str(rec), "--tracker", "paper", "--out", str(out)]) == 0
+    frames = _lines(out)
+    assert len(frames) == 60
+    first = frames[0]
+    assert first["type"] == "frame"
+    assert first["schema"] == 1
+    subject = first["subjects"][0]  # type: ignore[index]
+    assert subject["state"] == "tracking"
+    assert set(subject["joints"]) >= {"head", "l_tip", "r_foot"}
+    assert all(f["latency_ms"] >= 0 for f in frames)  # type: ignore[operator]
+    capsys.readouterr()
+    assert main(["eval", str(out), str(truth), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["frames"] == 60
+    assert metrics["labels_correct"] == 1.0
+    assert metrics["first_fully_correct"] == 0
+    assert main(["eval", str(out), str(truth)]) == 0
+    table = capsys.readouterr().out
+    assert "| marker labels correct | 100.0 % |" in table
+    assert "| l_tip | 0 |" in table
+
+
+def test_label_to_stdout_is_quiet_on_stderr(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rec, _ = _record("synth:walk", tmp_path, 0.5, seed=1)
+    assert main(["label", str(rec), "--tracker", "paper", "--init", "tree"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    assert len(captured.out.splitlines()) == 30
+
+
+def test_eval_counts_wrong_labels(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec, truth = _record("synth:tpose", tmp_path, 0.2, seed=3)
+    out = tmp_path / "out.jsonl"
+    main(["label", str(rec), "--tracker", "paper", "--out", str(out)])
+    # swap two joints' markers in the truth: those labels become wrong
+    bad = tmp_path / "bad.truth.jsonl"
+    lines = []
+    for line in truth.read_text().splitlines():
+        t = TruthFrame.from_json(line)
+        inv = {j: m for m, j in t.labels.items()}
+        labels = dict(t.labels)
+        labels[inv["l_knee"]], labels[inv["r_knee"]] = "r_knee", "l_knee"
+        lines.append(dataclasses.replace(t, labels=labels).to_json())
+    bad.write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    main(["eval", str(out), str(bad), "--json"])
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["labels_correct"] == pytest.approx(16 / 18)
+    assert metrics["frames_fully_correct"] == 0.0
+    assert metrics["first_fully_correct"] is None
+    assert metrics["longest_wrong_streak"]["l_knee"] == metrics["frames"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["label", "nope.dtrack"], "nope.dtrack: no such file"),
+        (["label", "{rec}", "--skeleton", "paper-99"], "neither a built-in name"),
+        (["label", "{rec}", "--tracker", "paper", "--anthropometry", "x.toml"], "cannot read"),
+        (["eval", "{rec}", "missing.jsonl"], "missing.jsonl: no such file"),
+        (["eval", "{rec}", "{truth}"], "not JSON"),
+    ],
+)
+def test_usage_errors(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rec, truth = _record("synth:tpose", tmp_path, 0.1)
+    args = [a.format(rec=rec, truth=truth) for a in argv]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["hdm05_bd_05-01_01", "cmu_85_02"])
+def test_label_real_capture_excerpt(
+    name: str, shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A 1 s excerpt of a real capture (random heading), converted at test time, is labeled."""
+    rec, truth = _record(
+        str(shared_data / f"{name}.c3d"), tmp_path, 1.0, rate=60.0, place="random", seed=4
+    )
+    out = tmp_path / "out.jsonl"
+    assert (
+        main(["label", str(rec), "--skeleton", "paper-17", "--tracker", "paper", "--out", str(out)])
+        == 0
+    )
+    frames = _lines(out)
+    assert len(frames) == 60
+    states = [f["subjects"][0]["state"] for f in frames]  # type: ignore[index]
+    assert "tracking" in states
+    capsys.readouterr()
+    assert main(["eval", str(out), str(truth), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["frames"] == 60
+    assert metrics["ghost_appearances"] > 0  # the capture's distractor markers are scored
