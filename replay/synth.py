@@ -293,8 +293,12 @@ def frame_times(rate: float, start: int, count: int) -> FloatArray:
     return out
 
 
-def iter_takes(scene: Scene, rate: float, chunk_s: float = 2.0) -> Iterator[Take]:
-    """Endless consecutive chunks of ``scene`` at ``rate`` Hz, ``chunk_s`` s each."""
+def iter_takes(scene: Scene, rate: float, chunk_s: float = 0.1) -> Iterator[Take]:
+    """Endless consecutive chunks of ``scene`` at ``rate`` Hz, ``chunk_s`` s each.
+
+    Chunks are short because the replay server generates the next one in the slack before a
+    frame's deadline: at 300 Hz a 0.1 s chunk costs ~1-3 ms, under the 3.3 ms period.
+    """
     size = max(1, round(rate * chunk_s))
     k = 0
     while True:
