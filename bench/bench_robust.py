@@ -1,0 +1,336 @@
+"""Robust labeler vs the paper's SOM, side by side: accuracy, ghosts, start, confidence, speed.
+
+Every capture in ../shared/data (random heading; native rate and 60 Hz) under the conditions of
+../shared/tracking-notes.md, and every synthetic scenario of ``replay.synth``:
+
+- ``clean``     the 16 labeled markers + head body, ids kept
+- ``new-ids``   the same, marker ids new every frame
+- ``occlusion`` random 0.05-0.8 s dropouts of every marker (a new id when it comes back) plus a
+                2 s gap of a whole arm every 12 s (first at 3 s)
+- ``ghosts``    0-3 of the capture's real spare markers (C7, CLAV, THI, HEE, ...), each visible
+                ~0.3 s under one id
+- ``both``      occlusion and ghosts
+
+Metrics (the tracker is cold-started, nothing from ground truth): fraction of visible marker
+labels correct over the whole sequence; fraction of ghost markers given a joint; time from the
+first frame with every joint visible to the first fully correct frame; the longest run of frames
+a joint's visible marker is mislabeled; how often a measured joint reported with confidence
+>= 0.9 is wrong; per-frame time (p50 / p99) and headroom over 300 Hz (frames/s / 300).
+
+    python -m bench robust
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from protocol.recording import TruthFrame
+from service.messages import frame_to_input
+from service.tracking.factory import make_tracker
+from service.tracking.skeleton import Skeleton, load_skeleton
+from service.tracking.types import FrameInput
+
+DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+CONDITIONS = ("clean", "new-ids", "occlusion", "ghosts", "both")
+ARMS = {
+    "left": ("l_elbow", "l_wrist", "l_hand", "l_tip"),
+    "right": ("r_elbow", "r_wrist", "r_hand", "r_tip"),
+}
+MAX_SECONDS = float(os.environ.get("BENCH_ROBUST_SECONDS", "30"))
+
+
+@dataclass(frozen=True, slots=True)
+class Item:
+    """One frame as the trackers see it, with its truth."""
+
+    inputs: FrameInput
+    truth: TruthFrame
+
+
+# -- data -------------------------------------------------------------------------------------
+
+
+def source_items(
+    spec: str, *, rate: float | None = None, seed: int = 0, seconds: float | None = None
+) -> tuple[list[Item], float]:
+    """Frames of ``spec`` (``synth:NAME`` or a .c3d path, random heading) and the rate (Hz)."""
+    from replay.sources import open_source
+
+    src = open_source(spec, rate=rate, seed=seed, place="random", duration=seconds)
+    out = [
+        Item(frame_to_input(it.frame), it.truth)
+        for it in src
+        if it.truth is not None  # noqa: SIM118 (generator)
+    ]
+    return out, float(src.rate)
+
+
+def _subset(inputs: FrameInput, keep: np.ndarray, ids: np.ndarray | None = None) -> FrameInput:
+    return replace(
+        inputs,
+        marker_ids=(inputs.marker_ids if ids is None else ids)[keep],
+        markers=inputs.markers[keep],
+    )
+
+
+def apply_condition(items: list[Item], condition: str, rate: float, seed: int = 0) -> list[Item]:
+    """``items`` (with all of a capture's spare markers as ghosts) under one bench condition."""
+    rng = np.random.default_rng(seed)
+    dropouts = condition in ("occlusion", "both")
+    ghosts = condition in ("ghosts", "both")
+    joints = sorted({j for it in items for j in it.truth.labels.values()})
+    hidden = _occlusion_mask(joints, len(items), rate, rng) if dropouts else None
+    episodes = _ghost_schedule(items, rate, rng) if ghosts else None
+    out = []
+    next_id = 1_000_000
+    remap: dict[tuple[str, int], int] = {}  # (joint, episode) -> id after a dropout
+    episode_of = dict.fromkeys(joints, 0)
+    was_hidden = dict.fromkeys(joints, False)
+    for f, it in enumerate(items):
+        ids = it.inputs.marker_ids
+        labels = it.truth.labels
+        keep = np.zeros(ids.shape[0], np.bool_)
+        new_ids = ids.copy()
+        new_labels: dict[int, str] = {}
+        new_ghosts: list[int] = []
+        for k, mid in enumerate(ids.tolist()):
+            joint = labels.get(mid)
+            if joint is None:
+                if episodes is not None and mid in episodes[f]:
+                    keep[k] = True
+                    new_ids[k] = episodes[f][mid]
+                    new_ghosts.append(int(new_ids[k]))
+                continue
+            if hidden is not None:
+                h = bool(hidden[joints.index(joint), f])
+                if h:
+                    was_hidden[joint] = True
+                    continue
+                if was_hidden[joint]:
+                    was_hidden[joint] = False
+                    episode_of[joint] += 1
+                if episode_of[joint]:
+                    key = (joint, episode_of[joint])
+                    if key not in remap:
+                        remap[key] = next_id
+                        next_id += 1
+                    new_ids[k] = remap[key]
+            keep[k] = True
+            new_labels[int(new_ids[k])] = joint
+        if condition == "new-ids":
+            perm = rng.permutation(np.flatnonzero(keep).shape[0])
+            fresh = np.zeros_like(new_ids)
+            fresh[keep] = 1 + perm + 1000 * (f % 1000)
+            new_labels = {int(fresh[k]): labels[int(ids[k])] for k in np.flatnonzero(keep)}
+            new_ids = fresh
+        truth = TruthFrame(it.truth.frame, new_labels, tuple(new_ghosts), None)
+        out.append(Item(_subset(it.inputs, keep, new_ids), truth))
+    return out
+
+
+def _occlusion_mask(joints: list[str], n: int, rate: float, rng: np.random.Generator) -> np.ndarray:
+    """(len(joints), n) bool hidden: random 0.05-0.8 s dropouts + a 2 s arm gap every 12 s."""
+    hidden = np.zeros((len(joints), n), np.bool_)
+    for j in range(len(joints)):
+        f = int(rng.exponential(3.0) * rate)
+        while f < n:
+            length = int(rng.uniform(0.05, 0.8) * rate)
+            hidden[j, f : f + length] = True
+            f += length + int(rng.exponential(3.0) * rate) + 1
+    side = itertools.cycle(("left", "right"))
+    start = 3.0
+    while start * rate < n:
+        arm = ARMS[next(side)]
+        for j, name in enumerate(joints):
+            if name in arm:
+                hidden[j, int(start * rate) : int((start + 2.0) * rate)] = True
+        start += 12.0
+    return hidden
+
+
+def _ghost_schedule(
+    items: list[Item], rate: float, rng: np.random.Generator
+) -> list[dict[int, int]]:
+    """Per frame: spare marker id -> ghost id, 0-3 at a time, each ~0.3 s under one id."""
+    out: list[dict[int, int]] = [{} for _ in items]
+    active: list[tuple[int, int, int]] = []  # (source id, ghost id, frames left)
+    next_id = 2_000_000
+    target = 0
+    for f, it in enumerate(items):
+        if f % max(1, int(0.3 * rate)) == 0:
+            target = int(rng.integers(0, 4))
+        spare = [m for m in it.inputs.marker_ids.tolist() if m in set(it.truth.ghosts)]
+        active = [(s, g, left - 1) for s, g, left in active if left > 1 and s in spare]
+        while len(active) < target and spare:
+            s = int(rng.choice(spare))
+            if any(s == a for a, _, _ in active):
+                break
+            active.append((s, next_id, max(1, int(rng.uniform(0.2, 0.4) * rate))))
+            next_id += 1
+        out[f] = {s: g for s, g, _ in active}
+    return out
+
+
+# -- metrics ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Score:
+    frames: int
+    correct: float  # fraction of visible marker labels correct
+    ghosts: float  # fraction of ghost markers labeled (NaN: no ghosts)
+    first_correct_s: float  # s from all-visible to the first fully correct frame (inf: never)
+    longest_wrong: int  # frames
+    confident_wrong: float  # fraction of confidence >= 0.9 measured joints that are wrong
+    p50_ms: float
+    p99_ms: float
+    mean_ms: float
+    reinits: int
+
+    @property
+    def headroom(self) -> float:
+        return 1.0 / (self.mean_ms * 1e-3 * 300.0) if self.mean_ms > 0 else float("inf")
+
+
+def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: float) -> Score:
+    """Cold-start ``tracker_kind`` on ``items`` and score it against their truth."""
+    tracker = make_tracker(tracker_kind, skeleton, rate_hz=rate)
+    joints = skeleton.joints
+    n_ok = n_vis = n_ghost = n_ghost_lab = n_conf = n_conf_bad = 0
+    times: list[float] = []
+    first_visible: int | None = None
+    first_correct: int | None = None
+    streak: dict[str, int] = {}
+    longest = 0
+    reinits = 0
+    frames = 0
+    for f, it in enumerate(items):
+        t0 = time.perf_counter()
+        res = tracker.update(it.inputs)
+        times.append(time.perf_counter() - t0)
+        frames += 1
+        reinits += res.reinitializations
+        ids = it.inputs.marker_ids
+        given: dict[int, tuple[str, str]] = {}
+        for subj in res.subjects:
+            for j, m in enumerate(subj.marker_index.tolist()):
+                if m >= 0:
+                    given[int(ids[m])] = (subj.subject_id, joints[j])
+                    if subj.joint_confidence[j] >= 0.9 and subj.status[j] == 0:
+                        n_conf += 1
+                        if it.truth.labels.get(int(ids[m])) != joints[j] or not _same_subject(
+                            it.truth, int(ids[m]), subj.subject_id
+                        ):
+                            n_conf_bad += 1
+        all_ok = True
+        for mid, joint in it.truth.labels.items():
+            n_vis += 1
+            got = given.get(mid)
+            ok = got is not None and got[1] == joint and _same_subject(it.truth, mid, got[0])
+            n_ok += ok
+            all_ok &= ok
+            key = f"{(it.truth.subjects or {}).get(mid, '')}/{joint}"
+            streak[key] = 0 if ok else streak.get(key, 0) + 1
+            if first_correct is not None:
+                longest = max(longest, streak[key])
+        for g in it.truth.ghosts:
+            n_ghost += 1
+            n_ghost_lab += g in given
+        wanted = sum(1 for s in res.subjects) * (len(joints) - 1) if res.subjects else 0
+        if first_visible is None and len(it.truth.labels) >= max(wanted, len(joints) - 2):
+            first_visible = f
+        if first_correct is None and first_visible is not None and all_ok and it.truth.labels:
+            first_correct = f
+    t = np.array(times) * 1e3
+    return Score(
+        frames=frames,
+        correct=n_ok / max(n_vis, 1),
+        ghosts=n_ghost_lab / n_ghost if n_ghost else float("nan"),
+        first_correct_s=(first_correct - (first_visible or 0)) / rate
+        if first_correct is not None
+        else float("inf"),
+        longest_wrong=longest,
+        confident_wrong=n_conf_bad / max(n_conf, 1),
+        p50_ms=float(np.percentile(t, 50)) if t.size else 0.0,
+        p99_ms=float(np.percentile(t, 99)) if t.size else 0.0,
+        mean_ms=float(t.mean()) if t.size else 0.0,
+        reinits=reinits,
+    )
+
+
+def _same_subject(truth: TruthFrame, mid: int, subject_id: str) -> bool:
+    return truth.subjects is None or truth.subjects.get(mid) == subject_id
+
+
+# -- table ------------------------------------------------------------------------------------
+
+
+def _fmt(v: float, pct: bool = False) -> str:
+    if v != v:  # NaN
+        return "-"
+    if v == float("inf"):
+        return "never"
+    return f"{100 * v:.1f}" if pct else f"{v:.2f}"
+
+
+def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
+    """(source, condition, rate, frames, robust, paper) for every capture/condition/scenario."""
+    from replay.synth import SCENARIOS
+
+    s17 = load_skeleton("paper-17")
+    s19 = load_skeleton("paper-19")
+    for path in sorted(DATA.glob("*.c3d")):
+        for rate in (None, 60.0):
+            base, r = source_items(str(path), rate=rate, seconds=MAX_SECONDS)
+            for cond in CONDITIONS:
+                items = apply_condition(base, cond, r, seed=1)
+                yield (
+                    path.stem,
+                    cond,
+                    f"{r:g}",
+                    len(items),
+                    run("robust", s17, items, r),
+                    run("paper", s17, items, r),
+                )
+    for name in SCENARIOS:
+        items, r = source_items(f"synth:{name}", seconds=min(MAX_SECONDS, 20.0), seed=1)
+        yield (
+            name,
+            "synth",
+            f"{r:g}",
+            len(items),
+            run("robust", s19, items, r),
+            run("paper", s19, items, r),
+        )
+
+
+def main() -> None:
+    print("## Robust labeler vs paper baseline (cold start, random heading)\n")
+    print(
+        "| source | condition | Hz | frames | correct % robust / paper | ghosts labeled % | "
+        "first correct s | longest wrong (frames) | conf>=0.9 wrong % | reinit | "
+        "ms/frame p50 / p99 robust | ms p50 paper | headroom @300 Hz robust / paper |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for src, cond, rate, n, rb, pp in rows():
+        print(
+            f"| {src} | {cond} | {rate} | {n} | {_fmt(rb.correct, True)} / {_fmt(pp.correct, True)} "
+            f"| {_fmt(rb.ghosts, True)} / {_fmt(pp.ghosts, True)} "
+            f"| {_fmt(rb.first_correct_s)} / {_fmt(pp.first_correct_s)} "
+            f"| {rb.longest_wrong} / {pp.longest_wrong} "
+            f"| {_fmt(rb.confident_wrong, True)} / {_fmt(pp.confident_wrong, True)} | {rb.reinits} "
+            f"| {rb.p50_ms:.3f} / {rb.p99_ms:.3f} | {pp.p50_ms:.3f} "
+            f"| {rb.headroom:.0f}x / {pp.headroom:.0f}x |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

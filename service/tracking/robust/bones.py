@@ -1,0 +1,124 @@
+"""Bone and torso-pair lengths: anthropometric priors, then learned online from the stream.
+
+Theory of operation: before a subject is committed, every bone (parent-child) and torso pair
+(every two torso joints) has a reference length from anthropometry at a mid stature and a wide
+range around it (``Params.prior_range``), which covers adults of 1.5-2.0 m; a length inside the
+range costs nearly nothing. At commit, the measured lengths replace the references, and from then
+on each length and its spread are running means (memory ``Params.learn_window_s``) over frames
+where both ends are measured and fit. The tolerance is ``max(floor, 3 * std)`` with the floor
+``7 % of the length + 10 mm`` (skin markers stretch); the pair cost reaches its cap there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.anthropometry import (
+    AnthropometryError,
+    estimate_from_height,
+    segment_lengths,
+)
+from service.tracking.robust.params import Params
+from service.tracking.robust.topology import Topology
+from service.tracking.skeleton import Skeleton
+
+FloatArray = NDArray[np.float64]
+
+REFERENCE_STATURE_MM = 1750.0
+
+
+def reference_lengths(skeleton: Skeleton, topo: Topology) -> tuple[FloatArray, FloatArray]:
+    """Anthropometric reference lengths, mm: (J,) bone to parent (0 at the root), (P,) pairs.
+
+    Segments anthropometry does not know (custom skeletons) fall back to the skeleton's
+    normalized T-pose scaled to the reference stature.
+    """
+    a = estimate_from_height(REFERENCE_STATURE_MM)
+    tpose = np.asarray(skeleton.tpose, dtype=np.float64) * REFERENCE_STATURE_MM
+    bone = np.zeros(topo.n_joints)
+    try:
+        bone[1:] = segment_lengths(skeleton, a).by_child[1:]
+    except AnthropometryError:
+        bone[1:] = np.nan
+    for j in range(1, topo.n_joints):
+        if not np.isfinite(bone[j]):
+            bone[j] = float(np.linalg.norm(tpose[j] - tpose[topo.parents[j]]))
+    # Torso pairs: left/right twins are a width, same side a trunk height, else a diagonal.
+    widths = {"shoulder": a.shoulder_width, "pelvis": a.pelvic_width}
+    trunk = a.acromial_height - a.iliocristal_height
+    pairs = np.zeros(topo.pair_a.shape[0])
+    for p, (i, k) in enumerate(zip(topo.pair_a, topo.pair_b, strict=True)):
+        ni, nk = skeleton.joints[i], skeleton.joints[k]
+        bi, bk = ni[2:] if ni[:2] in ("l_", "r_") else ni, nk[2:] if nk[:2] in ("l_", "r_") else nk
+        if bi == bk and bi in widths:
+            pairs[p] = widths[bi]
+        elif {bi, bk} == {"shoulder", "pelvis"}:
+            sign = -1.0 if ni[:2] == nk[:2] else 1.0  # same side: only the width difference
+            dx = 0.5 * (widths["shoulder"] + sign * widths["pelvis"])
+            pairs[p] = float(np.hypot(trunk, dx))
+        else:
+            pairs[p] = float(np.linalg.norm(tpose[i] - tpose[k]))
+    return bone, pairs
+
+
+@dataclass(slots=True)
+class LengthModel:
+    """Learned lengths of a set of distances (bones or torso pairs).
+
+    mean : (m,) mm; var : (m,) mm^2 measured spread; count : (m,) samples seen
+    """
+
+    mean: FloatArray
+    var: FloatArray
+    count: FloatArray
+
+    @classmethod
+    def from_reference(cls, ref: FloatArray) -> LengthModel:
+        return cls(ref.copy(), np.zeros_like(ref), np.zeros_like(ref))
+
+    def sigma(self, params: Params) -> FloatArray:
+        """(m,) mm: the scale of the pair cost, so that it caps at the tolerance."""
+        floor = params.bone_floor_rel * self.mean + params.bone_floor_mm
+        tol = np.maximum(floor, 3.0 * np.sqrt(self.var))
+        scale: FloatArray = tol / np.sqrt(2.0 * params.pair_cap)
+        return scale
+
+    def commit(self, measured: FloatArray) -> None:
+        """Replace the references by lengths measured at commit (NaN where not measured)."""
+        ok = np.isfinite(measured)
+        self.mean[ok] = measured[ok]
+        self.var[ok] = 0.0
+        self.count[ok] = 1.0
+
+    def learn(self, measured: FloatArray, params: Params, rate_hz: float) -> None:
+        """Running mean/variance update with the lengths of this frame (NaN: not measured).
+
+        Samples beyond the tolerance are outliers (a wrong marker or a stretch): they are left out.
+        """
+        ok = np.isfinite(measured)
+        if not ok.any():
+            return
+        tol = self.sigma(params) * np.sqrt(2.0 * params.pair_cap)
+        dev = np.where(ok, measured - self.mean, 0.0)
+        ok &= np.abs(dev) <= tol
+        alpha = np.maximum(1.0 / (self.count + 1.0), params.learn_alpha(rate_hz))
+        a = np.where(ok, alpha, 0.0)
+        self.mean += a * dev
+        self.var = (1.0 - a) * (self.var + a * dev * dev)
+        self.count += ok
+
+
+def prior_sigma(ref: FloatArray, params: Params) -> FloatArray:
+    """(m,) mm: the pair-cost scale of the wide anthropometric prior (before commit)."""
+    lo, hi = params.prior_range
+    half_width = max(1.0 - lo, hi - 1.0) * ref
+    scale: FloatArray = half_width / np.sqrt(2.0 * params.pair_cap) + params.bone_floor_mm
+    return scale
+
+
+def prior_center(ref: FloatArray, params: Params) -> FloatArray:
+    """(m,) mm: the centre of the prior cost: the reference itself."""
+    return ref.copy()

@@ -1,0 +1,82 @@
+"""Gated candidate markers per joint, with their unary costs (a numba kernel).
+
+Each joint gets ``K1 = kmax + 1`` slots. Slot 0 is "not seen": a virtual marker at the
+joint's prediction whose uncertainty is the prediction's, costing ``miss_cost``. Slots 1..kmax
+hold the nearest markers within the joint's gate; their unary cost is the squared distance to
+the prediction in units of the prediction's sigma, capped (so bone lengths can overrule a bad
+prediction), minus a bonus when the DTrack id is the one this joint had last frame. Unused
+slots cost +inf.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+@numba.njit(cache=True)
+def select_candidates(
+    markers: FloatArray,
+    marker_ids: IntArray,
+    available: BoolArray,
+    pred: FloatArray,
+    sigma: FloatArray,
+    gate: FloatArray,
+    last_ids: IntArray,
+    miss_cost: FloatArray,
+    unary_cap: float,
+    id_bonus: float,
+    kmax: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    """Candidates of every joint.
+
+    markers : (n, 3) mm; marker_ids : (n,); available : (n,) bool (False: owned elsewhere)
+    pred : (J, 3) mm predicted positions; sigma : (J,) mm their std; gate : (J,) mm radius
+    last_ids : (J,) DTrack id of each joint's marker last frame (-1: none)
+    miss_cost : (J,) cost of "not seen"
+    Returns cidx (J, K1) marker index or -1, cpos (J, K1, 3) mm, csig (J, K1) mm,
+    unary (J, K1).
+    """
+    n = markers.shape[0]
+    nj = pred.shape[0]
+    k1 = kmax + 1
+    cidx = np.full((nj, k1), -1, np.int64)
+    cpos = np.zeros((nj, k1, 3))
+    csig = np.zeros((nj, k1))
+    unary = np.full((nj, k1), np.inf)
+    keys = np.empty(n)
+    for j in range(nj):
+        cpos[j, 0, :] = pred[j]
+        csig[j, 0] = sigma[j]
+        unary[j, 0] = miss_cost[j]
+        s2 = sigma[j] * sigma[j]
+        for i in range(n):
+            d2 = 0.0
+            for c in range(3):
+                t = markers[i, c] - pred[j, c]
+                d2 += t * t
+            same = last_ids[j] >= 0 and marker_ids[i] == last_ids[j]
+            g = gate[j] * (2.0 if same else 1.0)
+            if available[i] and d2 <= g * g and np.isfinite(d2):
+                keys[i] = d2 - (1e12 if same else 0.0)
+            else:
+                keys[i] = np.inf
+        order = np.argsort(keys)
+        for r in range(min(kmax, n)):
+            i = order[r]
+            if not np.isfinite(keys[i]):
+                break
+            m = r + 1
+            cidx[j, m] = i
+            cpos[j, m, :] = markers[i]
+            d2 = keys[i] + (1e12 if keys[i] < -1e11 else 0.0)
+            u = min(0.5 * d2 / s2, unary_cap)
+            if last_ids[j] >= 0 and marker_ids[i] == last_ids[j]:
+                u -= id_bonus
+            unary[j, m] = u
+    return cidx, cpos, csig, unary

@@ -1,0 +1,195 @@
+"""The state-free solve: labeling from the skeleton alone (self-initialization, re-identification).
+
+Without tracking state, a joint's only positional prior is a mean pose expressed in the head
+body's *yaw-only* frame (right, forward projected on the floor, room up), with a wide std: it
+breaks ties (left/right, arms/legs), nothing more. The labeling rests on bone lengths: torso
+candidates are markers at a plausible distance from the head, limb candidates markers at a
+plausible bone length from one of their parent's candidates (so a marker far from every chain is
+never considered), ranked by the prior. The same exact solver as for tracking then picks the
+labeling. Before a subject is committed the lengths are anthropometric ranges; afterwards the
+learned ones.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.robust.topology import Topology
+from service.tracking.skeleton import Skeleton
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+ROOM_UP = np.array([0.0, 0.0, 1.0])  # DTrack rooms (and C3D captures) have z up
+PRIOR_CAP = 2.0  # the mean pose only breaks ties
+TORSO_FORWARD_FRACTION = 0.1  # markers on the torso front sit a little ahead of the head centre
+
+
+def yaw_frame(head_rot: FloatArray, head_axes: FloatArray) -> FloatArray:
+    """(3, 3) columns (right, forward, up) in room coordinates: the head's heading on the floor.
+
+    head_rot (3, 3) room = R @ body; head_axes (3, 3) rows are right/forward/up in body axes.
+    """
+    fwd = head_rot @ head_axes[1]
+    flat = fwd - ROOM_UP * (fwd @ ROOM_UP)
+    if np.linalg.norm(flat) < 0.3:  # looking straight up or down: use the right axis instead
+        right = head_rot @ head_axes[0]
+        right = right - ROOM_UP * (right @ ROOM_UP)
+        flat = np.cross(ROOM_UP, right)
+    n = np.linalg.norm(flat)
+    flat = flat / n if n > 1e-9 else np.array([0.0, 1.0, 0.0])
+    right = np.cross(flat, ROOM_UP)
+    return np.stack([right, flat, ROOM_UP], axis=1)
+
+
+def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArray:
+    """(J, 3) mm offsets from the head in the yaw frame (right, forward, up): standing, arms down.
+
+    Torso joints take their side from the name (``l_``/``r_``) and their height from the
+    skeleton's T-pose; everything below hangs straight down from its parent by its bone length,
+    except end joints of legs (feet), which point forward.
+    """
+    tp = np.asarray(skeleton.tpose, dtype=np.float64)
+    height = float(np.sum(bone[_path(topo, _lowest(tp))])) / max(tp[0, 1] - tp[_lowest(tp), 1], 0.1)
+    out = np.zeros((topo.n_joints, 3))
+    for j in range(1, topo.n_joints):
+        p = int(topo.parents[j])
+        if p == 0:
+            lateral = (tp[j, 0] - tp[0, 0]) * height
+            drop = -np.sqrt(max(bone[j] ** 2 - lateral**2, (0.3 * bone[j]) ** 2))
+            out[j] = (lateral, TORSO_FORWARD_FRACTION * bone[j], drop)
+        elif topo.child_start[j] == topo.child_start[j + 1] and tp[j, 1] < 0.1:
+            out[j] = out[p] + (0.0, 0.8 * bone[j], -0.6 * bone[j])
+        else:
+            out[j] = out[p] + (0.0, 0.0, -bone[j])
+    return out
+
+
+def _lowest(tp: FloatArray) -> int:
+    return int(np.argmin(tp[:, 1]))
+
+
+def _path(topo: Topology, j: int) -> list[int]:
+    out = []
+    while j > 0:
+        out.append(j)
+        j = int(topo.parents[j])
+    return out
+
+
+def prior_sigma(pose: FloatArray, topo: Topology, bone: FloatArray) -> FloatArray:
+    """(J, 3) mm std of the mean pose along (right, forward, up).
+
+    Forward and up are wide (arms and legs go anywhere); sideways a joint is expected on its
+    own side: the std is its mean-pose lateral offset, so the mirrored position costs 2 (the cap).
+    """
+    rch = reach(topo, bone)
+    wide = 0.35 * rch + 100.0
+    lateral = np.maximum(np.abs(pose[:, 0]), 100.0)
+    return np.stack([np.minimum(lateral, wide), wide, wide], axis=1)
+
+
+def bone_directions(pose: FloatArray, topo: Topology) -> FloatArray:
+    """(J, 3) unit direction of each bone of the mean pose in (right, forward, up) coordinates.
+
+    Multiply by the head's (right, forward, up) axes in room coordinates to use them; the head
+    frame (not yaw-only) keeps them valid when the person bends or lies down.
+    """
+    d = pose - pose[np.maximum(topo.parents, 0)]
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    out: FloatArray = np.where(n > 1e-9, d / np.maximum(n, 1e-9), 0.0)
+    return out
+
+
+def reach(topo: Topology, bone: FloatArray) -> FloatArray:
+    """(J,) mm: the length of the path from the head to each joint."""
+    out = np.zeros(topo.n_joints)
+    for j in range(1, topo.n_joints):
+        out[j] = out[topo.parents[j]] + bone[j]
+    return out
+
+
+@numba.njit(cache=True)
+def free_candidates(
+    markers: FloatArray,
+    available: BoolArray,
+    head: FloatArray,
+    parents: IntArray,
+    prior: FloatArray,
+    prior_sig: FloatArray,
+    frame: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    miss_cost: float,
+    prior_cap: float,
+    kmax: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    """Candidates of every joint from bone-length reachability, ranked by the mean-pose prior.
+
+    markers (n, 3) mm; head (3,) mm; prior (J, 3) mm mean-pose positions; prior_sig (J, 3) mm
+    std along the columns of ``frame`` (3, 3) (right, forward, up); lo, hi (J,) mm plausible
+    distance from the parent. Same layout as ``select_candidates``.
+    """
+    n = markers.shape[0]
+    nj = parents.shape[0]
+    k1 = kmax + 1
+    cidx = np.full((nj, k1), -1, np.int64)
+    cpos = np.zeros((nj, k1, 3))
+    csig = np.zeros((nj, k1))
+    unary = np.full((nj, k1), np.inf)
+    cpos[0, 0, :] = head
+    unary[0, 0] = 0.0
+    keys = np.empty(n)
+    for j in range(1, nj):
+        p = parents[j]
+        cpos[j, 0, :] = prior[j]
+        csig[j, 0] = prior_sig[j, 1]
+        unary[j, 0] = miss_cost
+        for i in range(n):
+            keys[i] = np.inf
+            if not available[i]:
+                continue
+            ok = False
+            for a in range(k1):
+                if a > 0 and cidx[p, a] < 0:
+                    break
+                if a == 0 and p != 0:
+                    continue  # a virtual parent does not anchor a child
+                q = cpos[p, a]
+                d2 = 0.0
+                for c in range(3):
+                    t = markers[i, c] - q[c]
+                    d2 += t * t
+                if lo[j] * lo[j] <= d2 <= hi[j] * hi[j]:
+                    ok = True
+                    break
+            if ok:
+                d2 = 0.0
+                for ax in range(3):
+                    t = 0.0
+                    for c in range(3):
+                        t += (markers[i, c] - prior[j, c]) * frame[c, ax]
+                    t /= prior_sig[j, ax]
+                    d2 += t * t
+                keys[i] = d2
+        order = np.argsort(keys)
+        for r in range(min(kmax, n)):
+            i = order[r]
+            if not np.isfinite(keys[i]):
+                break
+            m = r + 1
+            cidx[j, m] = i
+            cpos[j, m, :] = markers[i]
+            unary[j, m] = min(0.5 * keys[i], prior_cap)
+    return cidx, cpos, csig, unary
+
+
+def symmetric(lengths: FloatArray, mirror: IntArray, rel: float, mm: float) -> bool:
+    """Left and right bones (J,) mm agree within ``rel`` of the longer + ``mm`` (NaN: skipped)."""
+    other = lengths[mirror]
+    ok = np.isfinite(lengths) & np.isfinite(other)
+    tol = rel * np.maximum(lengths, other) + mm
+    return bool(np.all(np.abs(lengths - other)[ok] <= tol[ok]))

@@ -1,0 +1,243 @@
+"""One subject's exact labeling, and the partition of one marker pool among several subjects.
+
+The tree DP (:mod:`.chains`) and the torso enumeration (:mod:`.torso`) give the exact minimum
+of the labeling cost *if* no marker is used twice. A marker used by two joints is rare (gates are
+small while tracking) and is resolved exactly by branching: in any valid labeling at least one
+of the two joints does not hold that marker, so the optimum is the better of the two problems
+with the marker forbidden for one joint or the other (recursively, to a small depth, then a
+greedy fallback). Several people are several trees over one pool; a marker claimed by two
+subjects is resolved the same way, one subject against the other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.robust.chains import backtrack, pair_cost, subtree_costs
+from service.tracking.robust.topology import Topology
+from service.tracking.robust.torso import best_torso, chirality_cost
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+MAX_BRANCH_DEPTH = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """One subject's labeling problem.
+
+    cidx : (J, K1) marker index per slot (-1: virtual / unused); cpos : (J, K1, 3) mm;
+    csig : (J, K1) mm; unary : (J, K1) (+inf: unusable). Row 0 slot 0 is the head.
+    bone_len, bone_sig : (J,) mm (bone to parent); pair_len, pair_sig : (P,) mm (torso pairs)
+    axis : (3,) the head's right axis in room coordinates (unit)
+    bone_dir : (J, 3) expected unit direction of each bone (child - parent), room coordinates
+    dir_weight : weight of the bone-direction term (0: none; only the state-free solve uses it)
+    """
+
+    cidx: IntArray
+    cpos: FloatArray
+    csig: FloatArray
+    unary: FloatArray
+    bone_len: FloatArray
+    bone_sig: FloatArray
+    pair_len: FloatArray
+    pair_sig: FloatArray
+    axis: FloatArray
+    bone_dir: FloatArray
+    dir_weight: float = 0.0
+
+
+@numba.njit(cache=True)
+def solve_tree(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    cap: float,
+) -> tuple[IntArray, float]:
+    """Min-sum labeling ignoring marker exclusivity across limbs: (J,) slots and the cost."""
+    nj, k1 = unary.shape
+    g, arg = subtree_costs(order, child_start, child_list, cpos, csig, unary, bone_len,
+                           bone_sig, bone_dir, dir_weight, cap)  # fmt: skip
+    slots = np.full(nj, -1, np.int64)
+    slots[0] = 0
+    total = 0.0
+    if torso.shape[0] > 0:
+        best, total = best_torso(torso, g, cidx, cpos, csig, bone_len, bone_sig, bone_dir,
+                                 dir_weight, pair_a, pair_b,
+                                 pair_len, pair_sig, chir_left, chir_right, axis, chir_weight,
+                                 cap)  # fmt: skip
+        for t in range(torso.shape[0]):
+            slots[torso[t]] = best[t]
+    for f in range(free_roots.shape[0]):
+        j = free_roots[f]
+        bc = np.inf
+        for a in range(k1):
+            if np.isfinite(g[j, a]):
+                c = g[j, a] + pair_cost(cpos[j, a], csig[j, a], cpos[0, 0], csig[0, 0],
+                                        bone_len[j], bone_sig[j], cap)  # fmt: skip
+                if c < bc:
+                    bc = c
+                    slots[j] = a
+        total += bc
+    backtrack(order, child_start, child_list, arg, slots)
+    return slots, total
+
+
+@numba.njit(cache=True)
+def labeling_cost(
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    pos: FloatArray,
+    sig: FloatArray,
+    seen: NDArray[np.bool_],
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    cap: float,
+) -> FloatArray:
+    """(J,) structural cost per joint of a given labeling (bones to parent, torso pairs, split
+    between the two ends): how well the measured joints fit the skeleton. pos (J, 3) mm."""
+    nj = parents.shape[0]
+    out = np.zeros(nj)
+    for j in range(1, nj):
+        p = parents[j]
+        if seen[j] or seen[p]:
+            c = pair_cost(pos[j], sig[j], pos[p], sig[p], bone_len[j], bone_sig[j], cap)
+            out[j] += 0.5 * c if p > 0 else c
+            if p > 0:
+                out[p] += 0.5 * c
+    for q in range(pair_a.shape[0]):
+        i = pair_a[q]
+        k = pair_b[q]
+        if seen[i] or seen[k]:
+            c = pair_cost(pos[i], sig[i], pos[k], sig[k], pair_len[q], pair_sig[q], cap)
+            for r in range(chir_left.shape[0]):
+                if chir_left[r] == i and chir_right[r] == k:
+                    c += chirality_cost(pos[i], pos[k], axis, pair_len[q], chir_weight)
+                if chir_left[r] == k and chir_right[r] == i:
+                    c += chirality_cost(pos[k], pos[i], axis, pair_len[q], chir_weight)
+            out[i] += 0.5 * c
+            out[k] += 0.5 * c
+    return out
+
+
+def _solve(topo: Topology, prob: Problem, chir_weight: float, cap: float) -> tuple[IntArray, float]:
+    return solve_tree(  # type: ignore[no-any-return]
+        topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
+        topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right,
+        prob.cidx, prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig,
+        prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight, cap,
+    )  # fmt: skip
+
+
+def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
+    """(J,) marker index per joint for ``slots`` (-1: not seen)."""
+    out: IntArray = prob.cidx[np.arange(slots.shape[0]), slots]
+    return out
+
+
+def _first_duplicate(markers: IntArray) -> tuple[int, int] | None:
+    seen: dict[int, int] = {}
+    for j, m in enumerate(markers.tolist()):
+        if m < 0:
+            continue
+        if m in seen:
+            return seen[m], j
+        seen[m] = j
+    return None
+
+
+def solve_exclusive(
+    topo: Topology, prob: Problem, chir_weight: float, cap: float, depth: int = MAX_BRANCH_DEPTH
+) -> tuple[IntArray, float]:
+    """The best labeling in which no marker holds two joints: (J,) slots and its cost."""
+    slots, cost = _solve(topo, prob, chir_weight, cap)
+    dup = _first_duplicate(assigned_markers(prob, slots))
+    if dup is None:
+        return slots, cost
+    if depth == 0:
+        # Greedy fallback: the joint that likes the marker less lets it go.
+        a, b = dup
+        loser = a if prob.unary[a, slots[a]] > prob.unary[b, slots[b]] else b
+        return solve_exclusive(topo, _forbid(prob, loser, int(slots[loser])), chir_weight, cap, 0)
+    best: tuple[IntArray, float] | None = None
+    for j in dup:
+        cand = solve_exclusive(topo, _forbid(prob, j, int(slots[j])), chir_weight, cap, depth - 1)
+        if best is None or cand[1] < best[1]:
+            best = cand
+    assert best is not None
+    return best
+
+
+def _forbid(prob: Problem, joint: int, slot: int) -> Problem:
+    unary = prob.unary.copy()
+    unary[joint, slot] = np.inf
+    return replace(prob, unary=unary)
+
+
+def forbid_marker(prob: Problem, marker: int) -> Problem:
+    """The same problem with ``marker`` unusable by every joint."""
+    unary = np.where(prob.cidx == marker, np.inf, prob.unary)
+    return replace(prob, unary=unary)
+
+
+def solve_subjects(
+    topo: Topology, problems: list[Problem], chir_weight: float, cap: float
+) -> list[IntArray]:
+    """Slots per subject with every marker held by at most one joint of one subject."""
+    sols = [solve_exclusive(topo, p, chir_weight, cap) for p in problems]
+    probs = list(problems)
+    for _ in range(4 * len(problems)):
+        owner: dict[int, int] = {}
+        conflict: tuple[int, int, int] | None = None
+        for s, (slots, _) in enumerate(sols):
+            for m in assigned_markers(probs[s], slots).tolist():
+                if m < 0:
+                    continue
+                if m in owner and owner[m] != s:
+                    conflict = (owner[m], s, m)
+                    break
+                owner[m] = s
+            if conflict:
+                break
+        if conflict is None:
+            break
+        s1, s2, m = conflict
+        p1, p2 = forbid_marker(probs[s1], m), forbid_marker(probs[s2], m)
+        a1 = solve_exclusive(topo, p1, chir_weight, cap)
+        a2 = solve_exclusive(topo, p2, chir_weight, cap)
+        # Keep the cheaper total: s1 without m (s2 keeps it) or s2 without m.
+        if a1[1] + sols[s2][1] <= sols[s1][1] + a2[1]:
+            probs[s1], sols[s1] = p1, a1
+        else:
+            probs[s2], sols[s2] = p2, a2
+    return [s for s, _ in sols]

@@ -1,0 +1,605 @@
+"""RobustTracker: prediction + a global labeling of the whole skeleton, every frame.
+
+Theory of operation, per frame:
+
+1. Every 6DOF body (or the configured head ids) is one subject. A subject not yet committed
+   gets a *state-free* problem (:mod:`.init`: anthropometric bone ranges, a mean pose in the
+   head's yaw frame); a committed one a *tracking* problem: each joint predicted
+   (:mod:`.prediction`), gated candidates with capped distance costs and an id-continuity bonus
+   (:mod:`.candidates`), learned bone and torso lengths (:mod:`.bones`).
+2. All subjects are solved together over the one marker pool (:mod:`.solver`): the exact
+   min-sum labeling of each skeleton tree, markers partitioned among subjects.
+3. A committed subject is also solved state-free. Where that labeling disagrees on joints both
+   see and fits the skeleton clearly better for ``commit_frames`` frames in a row, it is adopted
+   (a re-identification; counted). A subject with nothing seen for ``lost_after_s`` starts over.
+4. An uncommitted subject commits once its state-free labeling sees the torso and most joints,
+   has symmetric left/right bones and stayed the same for ``commit_frames`` frames.
+5. The motion model and the bone lengths learn from the labeled markers; occluded joints are
+   reported ``predicted`` with their bone lengths kept.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.robust import init as free
+from service.tracking.robust.bones import LengthModel, prior_center, prior_sigma, reference_lengths
+from service.tracking.robust.candidates import select_candidates
+from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
+from service.tracking.robust.prediction import MotionModel, keep_bones
+from service.tracking.robust.solver import (
+    Problem,
+    assigned_markers,
+    labeling_cost,
+    solve_exclusive,
+    solve_subjects,
+)
+from service.tracking.robust.topology import Topology, build_topology
+from service.tracking.skeleton import Skeleton
+from service.tracking.types import (
+    FrameInput,
+    JointStatus,
+    SubjectResult,
+    SubjectState,
+    TrackResult,
+)
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+KEEP_BONES_ITERATIONS = 2
+COMMIT_SEEN_FRACTION = 0.75  # an initial labeling must see this share of the joints
+
+
+@dataclass(slots=True)
+class _Subject:
+    """Everything the tracker remembers about one person (one head body)."""
+
+    body_id: int
+    motion: MotionModel
+    bones: LengthModel
+    pairs: LengthModel
+    pose: FloatArray  # (J, 3) mm mean offsets from the head in the yaw frame
+    committed: bool = False
+    stable: int = 0
+    tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
+    tentative_pos: FloatArray | None = None  # (J, 3) mm
+    reid_count: int = 0
+    reid_joints: tuple[int, ...] = ()
+    streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
+    last_present: float = -math.inf
+    last_seen_any: float = -math.inf
+
+
+class RobustTracker:
+    """The robust labeler (``make_tracker("robust", skeleton, rate_hz=...)``).
+
+    skeleton : the joint tree (head = a 6DOF body, every other joint one marker)
+    rate_hz : nominal frame rate; None estimates it from the timestamps
+    head_ids : 6d body ids that are heads (None: every tracked 6d body)
+    params : thresholds (:class:`Params`); the defaults are meant for every capture
+    """
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        *,
+        rate_hz: float | None = None,
+        head_ids: tuple[int, ...] | list[int] | None = None,
+        params: Params | None = None,
+    ) -> None:
+        if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(
+                f"rate_hz must be a positive number of frames per second, got {rate_hz!r}"
+            )
+        self.skeleton = skeleton
+        self.rate_hz = rate_hz
+        self.head_ids = None if head_ids is None else frozenset(int(h) for h in head_ids)
+        self.params = params or Params()
+        self.topo: Topology = build_topology(skeleton)
+        self._bone_ref, self._pair_ref = reference_lengths(skeleton, self.topo)
+        self._mean_pose = free.mean_pose(skeleton, self.topo, self._bone_ref)
+        self._prior_sig = free.prior_sigma(self._mean_pose, self.topo, self._bone_ref)
+        self._bone_dir = free.bone_directions(self._mean_pose, self.topo)
+        self._no_dir = np.zeros_like(self._bone_dir)
+        self.reset()
+
+    # -- public -------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget all subjects and timing."""
+        self._subjects: dict[int, _Subject] = {}
+        self._t_prev: float | None = None
+        self._rate_est: float | None = None
+        self._frames = 0
+        self._restarts = 0
+
+    def update(self, frame: FrameInput) -> TrackResult:
+        """Label one frame. Never raises: odd input gives an empty or partial result."""
+        try:
+            return self._update(frame)
+        except Exception as exc:  # the service must never die on input
+            n = int(np.asarray(frame.markers).reshape(-1, 3).shape[0]) if _shaped(frame) else 0
+            return TrackResult(
+                frame=int(getattr(frame, "frame", 0)),
+                subjects=[],
+                unlabeled=np.arange(n, dtype=np.int64),
+                info={"error": f"{type(exc).__name__}: {exc}"},
+            )
+
+    @property
+    def rate(self) -> float:
+        """The frame rate in use (Hz): nominal, else estimated, else 60."""
+        return self.rate_hz or self._rate_est or DEFAULT_RATE_HZ
+
+    # -- one frame ----------------------------------------------------------------------------
+
+    def _update(self, frame: FrameInput) -> TrackResult:
+        markers = np.asarray(frame.markers, dtype=np.float64).reshape(-1, 3)
+        ids = np.asarray(frame.marker_ids, dtype=np.int64).reshape(-1)
+        if ids.shape[0] != markers.shape[0]:
+            ids = np.arange(markers.shape[0], dtype=np.int64)
+        valid = np.all(np.isfinite(markers), axis=1) & (np.abs(markers) < 1e7).all(axis=1)
+        markers = np.where(valid[:, None], markers, 0.0)
+        t = self._clock(frame)
+        dt = 1.0 / self.rate
+        heads = self._heads(frame)
+        p = self.params
+        restarts_before = self._restarts
+        problems: list[Problem] = []
+        active: list[tuple[_Subject, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        for body_id, pos, rot in heads:
+            subj = self._subjects.get(body_id) or self._new_subject(body_id)
+            self._subjects[body_id] = subj
+            subj.last_present = t
+            if subj.committed and t - subj.last_seen_any > p.lost_after_s:
+                subj = self._restart(subj)
+            if subj.committed:
+                prob, pred, sig = self._tracking_problem(subj, markers, ids, valid, pos, rot, t, dt)
+            else:
+                prob = self._free_problem(subj, markers, valid, pos, rot)
+                pred, sig = prob.cpos[:, 0, :].copy(), prob.csig[:, 0].copy()
+            problems.append(prob)
+            active.append((subj, pos, rot, pred, sig))
+        slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap)
+        owned = np.full(markers.shape[0], -1, np.int64)
+        labels = []
+        for s, (prob, sl) in enumerate(zip(problems, slots, strict=True)):
+            midx = assigned_markers(prob, sl).copy()
+            for j, m in enumerate(midx.tolist()):
+                if m >= 0 and owned[m] >= 0:  # unresolved cross-subject conflict: first wins
+                    midx[j] = -1
+                elif m >= 0:
+                    owned[m] = s
+            labels.append(midx)
+        results: list[SubjectResult] = []
+        reinit = self._restarts - restarts_before
+        for s, (subj, pos, rot, pred, sig) in enumerate(active):
+            others = (owned >= 0) & (owned != s)
+            if subj.committed:
+                res, n = self._finish_tracking(
+                    subj, labels[s], markers, ids, valid & ~others, pos, rot, pred, sig, t
+                )
+                reinit += n
+            else:
+                res = self._finish_free(subj, labels[s], markers, pos, rot, t, dt)
+            results.append(res)
+        present = {b for b, _, _ in heads}
+        for body_id, subj in list(self._subjects.items()):
+            if body_id not in present:
+                if t - subj.last_present > p.lost_after_s:
+                    self._subjects.pop(body_id)
+                    continue
+                results.append(self._absent_result(subj, t))
+        labeled = np.zeros(markers.shape[0], np.bool_)
+        for r in results:
+            labeled[r.marker_index[r.marker_index >= 0]] = True
+        return TrackResult(
+            frame=int(frame.frame),
+            subjects=results,
+            unlabeled=np.flatnonzero(~labeled & valid).astype(np.int64),
+            reinitializations=reinit,
+        )
+
+    def _clock(self, frame: FrameInput) -> float:
+        """This frame's time (s): the timestamp if sane, else the previous one + a frame."""
+        self._frames += 1
+        ts = frame.timestamp
+        prev = self._t_prev
+        nominal = 1.0 / self.rate
+        if ts is not None and math.isfinite(ts):
+            t = float(ts)
+            if prev is not None:
+                dt = t - prev
+                if dt < -43_200:  # midnight rollover of DTrack's seconds-since-midnight
+                    t += 86_400.0
+                    dt += 86_400.0
+                if not 0 < dt < 1.0:
+                    t = prev + nominal
+                elif self.rate_hz is None:
+                    r = 1.0 / dt
+                    self._rate_est = r if self._rate_est is None else 0.9 * self._rate_est + 0.1 * r
+        else:
+            t = (prev + nominal) if prev is not None else 0.0
+        self._t_prev = t
+        return t
+
+    def _heads(self, frame: FrameInput) -> list[tuple[int, FloatArray, FloatArray]]:
+        out = []
+        bids = np.asarray(frame.body_ids, dtype=np.int64).reshape(-1)
+        bpos = np.asarray(frame.body_positions, dtype=np.float64).reshape(-1, 3)
+        brot = np.asarray(frame.body_rotations, dtype=np.float64).reshape(-1, 3, 3)
+        for k in range(min(bids.shape[0], bpos.shape[0], brot.shape[0])):
+            b = int(bids[k])
+            if self.head_ids is not None and b not in self.head_ids:
+                continue
+            if not (np.all(np.isfinite(bpos[k])) and np.all(np.isfinite(brot[k]))):
+                continue
+            if any(b == o for o, _, _ in out):
+                continue
+            out.append((b, bpos[k].copy(), brot[k].copy()))
+        return out
+
+    # -- subjects -----------------------------------------------------------------------------
+
+    def _new_subject(self, body_id: int) -> _Subject:
+        nj = self.topo.n_joints
+        return _Subject(
+            body_id=body_id,
+            motion=MotionModel.empty(nj),
+            bones=LengthModel.from_reference(self._bone_ref),
+            pairs=LengthModel.from_reference(self._pair_ref),
+            pose=self._mean_pose.copy(),
+            streak=np.zeros(nj, np.int64),
+        )
+
+    def _restart(self, subj: _Subject) -> _Subject:
+        """Start a lost subject over (state-free), keeping what it learned about the body."""
+        fresh = self._new_subject(subj.body_id)
+        fresh.last_present = subj.last_present
+        fresh.pose = subj.pose
+        self._subjects[subj.body_id] = fresh
+        self._restarts += 1
+        return fresh
+
+    def _axis(self, rot: FloatArray) -> FloatArray:
+        right: FloatArray = rot @ self.skeleton.head_axes[0]
+        return right
+
+    def _free_problem(
+        self,
+        subj: _Subject,
+        markers: FloatArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+    ) -> Problem:
+        p = self.params
+        frame = free.yaw_frame(head_rot, self.skeleton.head_axes)
+        prior = head_pos + subj.pose @ frame.T
+        if subj.committed:
+            bl, bs = subj.bones.mean, subj.bones.sigma(p)
+            pl, ps = subj.pairs.mean, subj.pairs.sigma(p)
+            tol = 1.5 * bs * math.sqrt(2.0 * p.pair_cap)
+            lo, hi = bl - tol, bl + tol
+        else:
+            bl, bs = prior_center(self._bone_ref, p), prior_sigma(self._bone_ref, p)
+            pl, ps = prior_center(self._pair_ref, p), prior_sigma(self._pair_ref, p)
+            lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
+            hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
+        cidx, cpos, csig, unary = free.free_candidates(
+            markers, available, head_pos, self.topo.parents, prior, self._prior_sig, frame,
+            np.maximum(lo, 0.0), hi, p.miss_cost, free.PRIOR_CAP, p.kmax_free,
+        )  # fmt: skip
+        csig[0, 0] = p.noise_mm
+        bone_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
+        return Problem(cidx, cpos, csig, unary, bl, bs, pl, ps, self._axis(head_rot), bone_dir,
+                       p.direction_weight)  # fmt: skip
+
+    def _tracking_problem(
+        self,
+        subj: _Subject,
+        markers: FloatArray,
+        ids: IntArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        t: float,
+        dt: float,
+    ) -> tuple[Problem, FloatArray, FloatArray]:
+        p = self.params
+        bl, bs = subj.bones.mean, subj.bones.sigma(p)
+        rch = free.reach(self.topo, bl)
+        pred, sig = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
+        recent = (t - subj.motion.seen_t) <= 1.5 * dt
+        recent[0] = True
+        keep_bones(pred, recent, self.topo.parents, self.topo.child_start,
+                   self.topo.child_list, bl, KEEP_BONES_ITERATIONS)  # fmt: skip
+        gate = p.gate_sigmas * sig + p.gate_extra(dt)
+        miss = np.full(self.topo.n_joints, p.miss_cost)
+        cidx, cpos, csig, unary = select_candidates(
+            markers, ids, available, pred, sig, gate, subj.motion.last_id, miss,
+            p.unary_cap, p.id_bonus, p.kmax_track,
+        )  # fmt: skip
+        _set_head(cidx, cpos, csig, unary, head_pos, p.noise_mm)
+        csig[1:, 1:] = p.noise_mm
+        prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
+                       self._axis(head_rot), self._no_dir)  # fmt: skip
+        return prob, pred, sig
+
+    def _structure(
+        self, subj: _Subject, pos: FloatArray, sig: FloatArray, seen: BoolArray, axis: FloatArray
+    ) -> FloatArray:
+        p = self.params
+        t = self.topo
+        out: FloatArray = labeling_cost(
+            t.parents, t.pair_a, t.pair_b, t.chir_left, t.chir_right, pos, sig, seen,
+            subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean, subj.pairs.sigma(p), axis,
+            p.chirality_cost, p.pair_cap,
+        )  # fmt: skip
+        return out
+
+    def _finish_tracking(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        ids: IntArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        pred: FloatArray,
+        sig: FloatArray,
+        t: float,
+    ) -> tuple[SubjectResult, int]:
+        p = self.params
+        axis = self._axis(head_rot)
+        reinit = 0
+        # Re-identification: the state-free labeling, compared on joints both labelings see.
+        fprob = self._free_problem(subj, markers, available, head_pos, head_rot)
+        fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap)
+        fidx = assigned_markers(fprob, fslots)
+        fidx[0] = -1
+        diff = (midx >= 0) & (fidx >= 0) & (midx != fidx)
+        diff[0] = False
+        agree = (midx >= 0) & (fidx == midx)
+        if diff.any():
+            hyb = midx.copy()
+            hyb[diff] = fidx[diff]
+            taken = set(fidx[diff].tolist())
+            for j in np.flatnonzero(~diff):
+                if hyb[j] in taken:
+                    hyb[j] = -1
+            cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
+            cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
+            joints = tuple(np.flatnonzero(diff).tolist())
+            if cost_h < cost_t - p.reid_margin:
+                subj.reid_count = subj.reid_count + 1 if joints == subj.reid_joints else 1
+                subj.reid_joints = joints
+                if subj.reid_count >= p.commit_frames:
+                    changed = hyb != midx
+                    midx = hyb
+                    subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
+                    subj.motion.vel[changed] = 0.0
+                    subj.streak[changed] = 0
+                    subj.reid_count = 0
+                    reinit = 1
+            else:
+                subj.reid_count = 0
+        else:
+            subj.reid_count = 0
+        seen = midx >= 0
+        seen[0] = True
+        meas = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
+        meas[0] = head_pos
+        mid = np.where(seen, ids[np.maximum(midx, 0)], -1)
+        mid[0] = -1
+        alpha = p.learn_alpha(self.rate)
+        subj.motion.update(t, meas, seen, mid, pred, head_rot, self.topo, p, max(alpha, 0.05))
+        keep_bones(subj.motion.pos, seen, self.topo.parents, self.topo.child_start,
+                   self.topo.child_list, subj.bones.mean, KEEP_BONES_ITERATIONS)  # fmt: skip
+        self._learn(subj, meas, seen)
+        subj.streak = np.where(seen, subj.streak + 1, 0)
+        if seen[1:].any():
+            subj.last_seen_any = t
+        # Confidence: structural fit, agreement with the state-free solve, track age.
+        sig_out = np.where(seen, p.noise_mm, sig)
+        struct = self._structure(subj, subj.motion.pos, sig_out, seen, axis)
+        age = np.minimum(1.0, (subj.streak + 1) / (p.commit_frames + 1))
+        conf = np.exp(-0.5 * struct) * np.where(agree, 1.0, 0.7) * age
+        gap = np.maximum(t - subj.motion.seen_t, 0.0)
+        conf = np.where(seen, conf, 0.5 * np.exp(-gap / max(4 * p.long_gap_s, 1e-3)))
+        conf[0] = 1.0
+        status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.PREDICTED))
+        midx_out = midx.copy()
+        midx_out[0] = -1
+        res = SubjectResult(
+            body_id=subj.body_id,
+            state=SubjectState.TRACKING,
+            confidence=float(np.mean(conf)),
+            positions=subj.motion.pos.copy(),
+            marker_index=midx_out.astype(np.int64),
+            status=status.astype(np.int64),
+            joint_confidence=np.clip(conf, 0.0, 1.0),
+        )
+        return res, reinit
+
+    def _labeling_cost(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        pred: FloatArray,
+        sig: FloatArray,
+        head_pos: FloatArray,
+        axis: FloatArray,
+    ) -> float:
+        seen = midx >= 0
+        seen[0] = True
+        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
+        pos[0] = head_pos
+        s = np.where(seen, self.params.noise_mm, sig)
+        return float(np.sum(self._structure(subj, pos, s, seen, axis)))
+
+    def _learn(
+        self,
+        subj: _Subject,
+        meas: FloatArray,
+        seen: BoolArray,
+    ) -> None:
+        t = self.topo
+        par = np.maximum(t.parents, 0)
+        both = seen & seen[par]
+        both[0] = False
+        lengths = np.where(both, np.linalg.norm(meas - meas[par], axis=1), np.nan)
+        subj.bones.learn(lengths, self.params, self.rate)
+        pb = seen[t.pair_a] & seen[t.pair_b]
+        plen = np.where(pb, np.linalg.norm(meas[t.pair_a] - meas[t.pair_b], axis=1), np.nan)
+        subj.pairs.learn(plen, self.params, self.rate)
+
+    def _finish_free(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        t: float,
+        dt: float,
+    ) -> SubjectResult:
+        p = self.params
+        nj = self.topo.n_joints
+        seen = midx >= 0
+        seen[0] = True
+        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
+        pos[0] = head_pos
+        par = np.maximum(self.topo.parents, 0)
+        lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
+        lengths[0] = np.nan
+        torso_seen = bool(np.all(seen[self.topo.torso]))
+        lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
+        hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
+        ok_len = np.all(~np.isfinite(lengths) | ((lengths >= lo) & (lengths <= hi)))
+        valid = (
+            torso_seen
+            and float(np.mean(seen[1:])) >= COMMIT_SEEN_FRACTION
+            and bool(ok_len)
+            and free.symmetric(lengths, self.topo.mirror, p.symmetry_rel, p.symmetry_mm)
+        )
+        if valid and subj.tentative is not None and subj.tentative_pos is not None:
+            same = _same_labeling(subj.tentative, subj.tentative_pos, midx, pos,
+                                  p.gate_extra(dt) + p.gate_sigmas * p.noise_mm)  # fmt: skip
+            subj.stable = subj.stable + 1 if same else 1
+        else:
+            subj.stable = 1 if valid else 0
+        prev_pos = subj.tentative_pos
+        subj.tentative = midx.copy() if valid else None
+        subj.tentative_pos = pos.copy() if valid else None
+        conf = np.where(seen, 0.3, 0.0) if valid else np.zeros(nj)
+        if valid and subj.stable >= p.commit_frames:
+            self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
+            conf = np.where(seen, 0.6, 0.0)
+        conf[0] = 1.0
+        status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.MISSING))
+        if not valid:
+            status = np.full(nj, int(JointStatus.MISSING))
+            status[0] = int(JointStatus.MEASURED)
+            midx = np.full(nj, -1, np.int64)
+            pos = np.full((nj, 3), np.nan)
+            pos[0] = head_pos
+        out_idx = midx.copy()
+        out_idx[0] = -1
+        return SubjectResult(
+            body_id=subj.body_id,
+            state=SubjectState.TRACKING if subj.committed else SubjectState.INITIALIZING,
+            confidence=float(np.mean(conf)),
+            positions=pos,
+            marker_index=out_idx.astype(np.int64),
+            status=status.astype(np.int64),
+            joint_confidence=conf.astype(np.float64),
+        )
+
+    def _commit(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        pos: FloatArray,
+        seen: BoolArray,
+        lengths: FloatArray,
+        prev_pos: FloatArray | None,
+        head_rot: FloatArray,
+        t: float,
+        dt: float,
+    ) -> None:
+        m = subj.motion
+        subj.bones.commit(lengths)
+        t_ = self.topo
+        pb = seen[t_.pair_a] & seen[t_.pair_b]
+        subj.pairs.commit(
+            np.where(pb, np.linalg.norm(pos[t_.pair_a] - pos[t_.pair_b], axis=1), np.nan)
+        )
+        m.seen_pos[seen] = pos[seen]
+        m.seen_t[seen] = t
+        m.pos = np.where(seen[:, None], pos, m.pos)
+        if prev_pos is not None:
+            v = (pos - prev_pos) / max(dt, 1e-6)
+            m.vel = np.where(np.isfinite(v), v, 0.0)
+        m.last_id[:] = -1
+        par = np.maximum(t_.parents, 0)
+        both = seen & seen[par]
+        both[0] = False
+        m.offset[both] = (pos[both] - pos[par[both]]) @ head_rot
+        m.known[both] = True
+        m.t = t
+        subj.streak = np.where(seen, self.params.commit_frames, 0)
+        subj.committed = True
+        subj.last_seen_any = t
+
+    def _absent_result(self, subj: _Subject, t: float) -> SubjectResult:
+        nj = self.topo.n_joints
+        known = subj.committed
+        pos = subj.motion.pos.copy() if known else np.full((nj, 3), np.nan)
+        return SubjectResult(
+            body_id=subj.body_id,
+            state=SubjectState.LOST,
+            confidence=0.0,
+            positions=pos,
+            marker_index=np.full(nj, -1, np.int64),
+            status=np.full(nj, int(JointStatus.PREDICTED if known else JointStatus.MISSING)),
+            joint_confidence=np.zeros(nj),
+        )
+
+
+def _set_head(
+    cidx: IntArray, cpos: FloatArray, csig: FloatArray, unary: FloatArray, head: FloatArray,
+    noise: float,
+) -> None:  # fmt: skip
+    cidx[0, :] = -1
+    cpos[0, 0] = head
+    csig[0, 0] = noise
+    unary[0, :] = np.inf
+    unary[0, 0] = 0.0
+
+
+def _same_labeling(
+    prev: IntArray, prev_pos: FloatArray, cur: IntArray, cur_pos: FloatArray, tol: float
+) -> bool:
+    """Two state-free labelings agree: same joints seen, each joint's marker moved < tol mm."""
+    if not np.array_equal(prev >= 0, cur >= 0):
+        return False
+    seen = cur >= 0
+    d = np.linalg.norm(cur_pos[seen] - prev_pos[seen], axis=1)
+    return bool(np.all(d <= tol))
+
+
+def _shaped(frame: Any) -> bool:
+    try:
+        return int(np.asarray(frame.markers).size) % 3 == 0
+    except Exception:
+        return False
