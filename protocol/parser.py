@@ -470,13 +470,14 @@ def _read_st(rest: str, out: Fields) -> None:
     cameras: list[CameraStatus] = []
     k = 0
     for g in range(ngrp):
-        _need_blocks(blocks, k + 2, "st")
+        _need_blocks(blocks, k + 1, "st")
         hdr = _values(blocks[k], 3 if g == 2 else 2, "status group")
         if int(hdr[0]) != g:
             raise _Fault(IdError, f"status group {hdr[0]} where {g} is required", hdr[0])
         if int(hdr[-1]) < _ST_GROUP_SIZES[g]:
             raise _Fault(BlockError, f"status group {g} needs {_ST_GROUP_SIZES[g]} values", hdr[-1])
         if g < 2:
+            _need_blocks(blocks, k + 2, "st")
             vals = _values(blocks[k + 1], _ST_GROUP_SIZES[g], "status")
             start = 0 if g == 0 else 3
             for j in range(_ST_GROUP_SIZES[g]):

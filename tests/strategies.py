@@ -215,7 +215,7 @@ def frames(draw: st.DrawFn) -> Frame:
         frame=draw(st.integers(0, U32)),
         timestamp=timestamp,
         bodies=draw(small_tuples(bodies)),
-        markers=draw(small_tuples(markers, 20)),
+        markers=draw(small_tuples(markers, 8)),
         ts2=ts2,
         calibrated_bodies=draw(st.none() | st.integers(0, 20)),
         covariances=draw(small_tuples(covariances, 2)),
