@@ -6,6 +6,8 @@ so that it survives ``format_frame``: ``parse_datagram(format_frame(f)) == f`` e
 
 from __future__ import annotations
 
+import random
+
 from hypothesis import strategies as st
 
 from protocol.frames import (
@@ -49,10 +51,26 @@ def scientific() -> st.SearchStrategy[float]:
     return st.one_of(st.just(0.0), nonzero)
 
 
-positions = st.tuples(*[fixed(3, -1e5, 1e5)] * 3)
-angles = st.tuples(*[fixed(4, -180, 180)] * 3)
-_entry = fixed(6, -1, 1)
-rotations = st.tuples(*[st.tuples(_entry, _entry, _entry)] * 3)
+def grid_vectors(n: int, decimals: int, lo: float, hi: float) -> st.SearchStrategy[tuple]:
+    """``n`` grid floats from one draw (a seed): whole frames hold dozens of these, and one
+    Hypothesis draw per vector instead of per number keeps the suite fast."""
+    scale = 10**decimals
+    a, b = round(lo * scale), round(hi * scale)
+
+    def build(seed: int) -> tuple[float, ...]:
+        rnd = random.Random(seed)
+        return tuple(rnd.randint(a, b) / scale for _ in range(n))
+
+    zeros = tuple(0.0 for _ in range(n))
+    return st.one_of(st.just(zeros), st.integers(0, 2**32).map(build))
+
+
+positions = grid_vectors(3, 3, -1e5, 1e5)
+angles = grid_vectors(3, 4, -180, 180)
+_EYE = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+rotations = st.one_of(
+    st.just(_EYE), grid_vectors(9, 6, -1, 1).map(lambda v: (v[0:3], v[3:6], v[6:9]))
+)
 qualities = st.one_of(st.just(-1.0), fixed(3, 0, 1))
 ids = st.integers(0, 2000)
 small = st.integers(0, 5000)

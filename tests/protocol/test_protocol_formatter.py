@@ -27,7 +27,7 @@ from tests.strategies import frames, typical_frames
 EYE = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 # Whole frames are big to draw; under coverage that trips Hypothesis' speed checks.
 BIG = settings(
-    max_examples=60,
+    max_examples=80,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
