@@ -34,6 +34,7 @@ class Pacer:
         self._clock = clock
         self._sleep: Sleep = sleep or asyncio.sleep
         self.spin = (DEFAULT_SPIN_S if clock is None else 0.0) if spin is None else spin
+        self.yielded = False
 
     def now(self) -> float:
         if self._clock is not None:
@@ -41,11 +42,14 @@ class Pacer:
         return asyncio.get_running_loop().time()
 
     async def wait_until(self, deadline: float) -> float:
+        """Sleep/spin until ``deadline`` (clock seconds); ``yielded`` tells if it awaited."""
+        self.yielded = False
         while True:
             now = self.now()
             remaining = deadline - now
             if remaining <= 0:
                 return now
+            self.yielded = True
             if remaining > self.spin:
                 await self._sleep(remaining - self.spin)
             else:

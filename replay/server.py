@@ -214,7 +214,6 @@ class ReplayServer:
 
     async def _run(self) -> None:
         anchor: tuple[float, float] | None = None
-        since_yield = 0
         first_t: float | None = None
         for item in self.source:
             first_t = item.timestamp if first_t is None else first_t
@@ -240,9 +239,9 @@ class ReplayServer:
             self.controller.frame = item.frame.frame
             if self._truth is not None and item.truth is not None:
                 self._truth.write(item.truth)
-            since_yield += 1
-            if since_yield >= 64 and woke > deadline:  # running behind: let the loop breathe
-                since_yield = 0
+            if not self._pacer.yielded:
+                # Behind schedule, the wait did not yield: let the loop serve commands and
+                # receivers now, so a backlog never goes out as one long burst.
                 await asyncio.sleep(0)
         for send in self.injector.flush():
             self._send(send)

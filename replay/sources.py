@@ -149,7 +149,11 @@ class RecordingSource(Source):
         self.skipped = 0
         diffs = np.diff([s for s in stamps if s is not None])
         diffs = diffs[(diffs > 0) & (diffs < 1.0)]
-        return float(1.0 / np.median(diffs)) if len(diffs) else DEFAULT_RECORDING_RATE
+        if not len(diffs):
+            return DEFAULT_RECORDING_RATE
+        # The mean of the regular spacings: ts has 1 us resolution, so one spacing is too coarse.
+        median = np.median(diffs)
+        return float(1.0 / diffs[np.abs(diffs - median) < 0.2 * median].mean())
 
     def __iter__(self) -> Iterator[ReplayItem]:
         return _limit(self._items(), self._duration, self.rate)

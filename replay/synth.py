@@ -294,12 +294,12 @@ def frame_times(rate: float, start: int, count: int) -> FloatArray:
 
 
 def iter_takes(scene: Scene, rate: float, chunk_s: float = 0.1) -> Iterator[Take]:
-    """Endless consecutive chunks of ``scene`` at ``rate`` Hz, ``chunk_s`` s each.
+    """Endless consecutive chunks of ``scene`` at ``rate`` Hz, ``chunk_s`` s (>= 16 frames) each.
 
     Chunks are short because the replay server generates the next one in the slack before a
     frame's deadline: at 300 Hz a 0.1 s chunk costs ~1-3 ms, under the 3.3 ms period.
     """
-    size = max(1, round(rate * chunk_s))
+    size = max(16, round(rate * chunk_s))  # at low rates, whole chunks amortise their setup
     k = 0
     while True:
         yield scene.take(frame_times(rate, k * size, size), chunk_index=k)

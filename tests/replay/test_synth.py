@@ -101,7 +101,7 @@ def test_generate_matches_the_streamed_source() -> None:
     take = generate("ghosts", duration=5.0, rate=100.0, seed=2)
     items = _items("ghosts", 5.0, rate=100.0, seed=2)
     assert len(take) == len(items) == 500
-    for k in (0, 9, 10, 499):  # across a chunk boundary (0.1 s chunks)
+    for k in (0, 15, 16, 499):  # across a chunk boundary (16 frames at 100 Hz)
         truth = items[k].truth
         assert truth is not None
         got = {lab: m.position for m in items[k].frame.markers if (lab := truth.labels.get(m.id))}
