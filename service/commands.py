@@ -213,6 +213,9 @@ def _free_or_default(host: str, port: int) -> int:
 
 
 def run_demo(args: argparse.Namespace) -> int:
+    """Replay server (synthetic scenario, looping) + the service, wired like a real lab: the
+    service tells the emulated controller over its DTrack2 command channel where to send and to
+    start tracking."""
     from replay.server import ReplayServer
     from replay.sources import open_source
 
@@ -226,12 +229,18 @@ def run_demo(args: argparse.Namespace) -> int:
         source = open_source(f"synth:{args.scenario}", rate=args.rate, loop=True)
     except (ValueError, KeyError, OSError) as exc:
         raise _usage_error(f"scenario {args.scenario!r}: {exc}") from None
-    service = _build_service(settings)
 
     async def main(stop: asyncio.Event) -> int:
-        await _start(service)
-        try:
-            async with ReplayServer(source, target=service.udp_address, command_port=0):
+        replay = ReplayServer(source, target=("127.0.0.1", 9), command_port=0, autostart=False)
+        async with replay:
+            control = {
+                "controller": "127.0.0.1",
+                "controller_port": replay.command_port,
+                "controller_output": True,
+            }
+            service = _build_service(settings.model_copy(update=control))
+            await _start(service)
+            try:
                 print(f"somtrack demo: synth:{args.scenario} at {source.rate:g} Hz", flush=True)
                 print(f"  viewer:    {service.web.url}", flush=True)
                 print(f"  websocket: {service.web.ws_url}", flush=True)
@@ -239,9 +248,10 @@ def run_demo(args: argparse.Namespace) -> int:
                 started = time.monotonic()
                 await _wait(stop, args.duration)
                 log_event(_log, "demo_stopping", seconds=round(time.monotonic() - started, 1))
-        finally:
-            await service.close()
-        print(f"somtrack demo: published {service.publisher.frames_published} frames", flush=True)
+            finally:
+                await service.close()
+        frames = service.publisher.frames_published
+        print(f"somtrack demo: stopped after {frames} frames", flush=True)
         return 0
 
     return run_until_signal(main)

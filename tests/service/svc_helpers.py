@@ -91,7 +91,7 @@ def make_datagram(fr: int, *, n_markers: int = 3, bodies: tuple[int, ...] = (1,)
     return format_frame(frame)
 
 
-def test_settings(**overrides: Any) -> Settings:
+def service_settings(**overrides: Any) -> Settings:
     base = {"udp": "127.0.0.1:0", "http": "127.0.0.1:0", "tracker": "paper", "rcvbuf": 0}
     base.update(overrides)
     return load_settings(None, base, environ={})
@@ -101,7 +101,7 @@ def test_settings(**overrides: Any) -> Settings:
 async def running_service(**overrides: Any) -> AsyncIterator[Service]:
     skeleton = load_skeleton(overrides.pop("skeleton", "paper-19"))
     tracker = overrides.pop("fake_tracker", None) or FakeTracker(skeleton)
-    service = Service(test_settings(**overrides), tracker=tracker)
+    service = Service(service_settings(**overrides), tracker=tracker)
     async with service:
         yield service
 

@@ -6,10 +6,7 @@ import asyncio
 import json
 
 import pytest
-from websockets.exceptions import ConnectionClosed, InvalidStatus
-
 from svc_helpers import (
-    client as connect,
     FakeTracker,
     UdpSender,
     http_get,
@@ -18,16 +15,19 @@ from svc_helpers import (
     running_service,
     validate,
 )
+from svc_helpers import client as connect
+from websockets.exceptions import ConnectionClosed, InvalidStatus
+
 from service.tracking.skeleton import load_skeleton
 
 
-async def recv_json(ws, timeout: float = 5.0) -> dict:
-    return json.loads(await asyncio.wait_for(ws.recv(), timeout))
+async def recv_json(ws) -> dict:
+    return json.loads(await asyncio.wait_for(ws.recv(), 5.0))
 
 
-async def next_frame(ws, timeout: float = 5.0) -> dict:
+async def next_frame(ws) -> dict:
     while True:
-        msg = await recv_json(ws, timeout)
+        msg = await recv_json(ws)
         if msg["type"] == "frame":
             return msg
 
@@ -223,19 +223,28 @@ async def test_foreign_origin_refused_own_origin_allowed() -> None:
         async with connect(svc.web.ws_url, origin=own) as ws:
             assert (await recv_json(ws))["type"] == "hello"
     async with running_service(allowed_origins="http://lab.example") as svc:
-        async with connect(svc.web.ws_url, origin="http://lab.example") as ws:
-            assert (await recv_json(ws))["type"] == "hello"
+        ws = await connect(svc.web.ws_url, origin="http://lab.example")
+        assert (await recv_json(ws))["type"] == "hello"
+        await ws.close()
 
 
 async def test_client_message_size_cap_closes_that_client_only() -> None:
-    async with running_service(max_message_bytes=256) as svc:
-        async with connect(svc.web.ws_url) as big, connect(svc.web.ws_url) as other:
+    async with (
+        running_service(max_message_bytes=256) as svc,
+        connect(svc.web.ws_url) as big,
+        connect(svc.web.ws_url) as other,
+    ):
+        if True:
             await recv_json(big)
             await recv_json(other)
             await big.send("x" * 1000)
-            with pytest.raises(ConnectionClosed) as info:
+
+            async def drain() -> None:
                 while True:
                     await recv_json(big)
+
+            with pytest.raises(ConnectionClosed) as info:
+                await drain()
             assert info.value.rcvd.code == 1009
             sender = UdpSender(svc.udp_address)
             await pump(sender, 1, 5)
