@@ -66,10 +66,14 @@ async def test_serve_sigterm_closes_clients_1001_and_flushes_recording(tmp_path)
         msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
         validate(msg)
         proc.send_signal(signal.SIGTERM)
-        with pytest.raises(ConnectionClosed) as info:
+
+        async def drain() -> None:
             async with asyncio.timeout(10):
                 while True:
                     await ws.recv()
+
+        with pytest.raises(ConnectionClosed) as info:
+            await drain()
         assert info.value.rcvd is not None
         assert info.value.rcvd.code == 1001
     assert await asyncio.wait_for(proc.wait(), 10) == 0
