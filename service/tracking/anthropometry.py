@@ -237,7 +237,7 @@ def segment_lengths(
     side's values). Raises AnthropometryError for a segment the 13 measurements do not cover.
     """
     table = _segment_table(anthropometry)
-    lengths, tols = [], []
+    lengths = []
     for parent, child in skeleton.segment_names:
         key = (_base(parent), _base(child))
         if key not in table:
@@ -246,12 +246,30 @@ def segment_lengths(
                 f"skeleton {skeleton.name!r}: no anthropometric length for segment "
                 f"{parent}-{child}; known: {known}"
             )
-        length = table[key]
-        lengths.append(length)
-        tol = WIDE_TOLERANCE * length if key in WIDE_SEGMENTS else TOLERANCE * length
+        lengths.append(table[key])
+    return with_tolerances(skeleton, np.array(lengths), estimated=estimated)
+
+
+def with_tolerances(
+    skeleton: Skeleton, lengths: NDArray[np.float64], *, estimated: bool = False
+) -> SegmentLengths:
+    """Reference lengths (S,) mm aligned with ``skeleton.segments``, plus the tolerance policy.
+
+    ±15 % on shoulder-elbow and pelvis-knee, ±5 % + 15 mm on the others; ``estimated`` widens
+    every tolerance to at least ±15 % (+ the floor where it applies).
+    """
+    lengths = np.asarray(lengths, np.float64)
+    if lengths.shape != (len(skeleton.segments),):
+        raise ValueError(
+            f"need {len(skeleton.segments)} segment lengths, got shape {lengths.shape}"
+        )
+    tols = []
+    for (parent, child), length in zip(skeleton.segment_names, lengths, strict=True):
+        wide = (_base(parent), _base(child)) in WIDE_SEGMENTS
+        tol = (WIDE_TOLERANCE if wide else TOLERANCE) * length
         floor = ESTIMATED_TOLERANCE * length if estimated else 0.0
-        tols.append(max(tol, floor) + (TOLERANCE_FLOOR if key not in WIDE_SEGMENTS else 0.0))
-    return _by_child(skeleton, np.array(lengths), np.array(tols))
+        tols.append(max(tol, floor) + (0.0 if wide else TOLERANCE_FLOOR))
+    return _by_child(skeleton, lengths, np.array(tols))
 
 
 def _by_child(

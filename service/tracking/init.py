@@ -56,7 +56,9 @@ def reference_lengths(
     """Lengths from measurements, or estimated from the head body's height (room z, mm)."""
     if anthropometry is not None:
         return segment_lengths(skeleton, anthropometry)
-    estimate = estimate_from_head(float(head_position[2]))
+    # clamp: a subject who starts crouched or sitting must not give an implausible height
+    head_z = float(np.clip(head_position[2], 1000.0, 2200.0))
+    estimate = estimate_from_head(head_z)
     return segment_lengths(skeleton, estimate, estimated=True)
 
 

@@ -237,7 +237,6 @@ class PaperTracker:
             head_rot,
             method=self.init,
             anthropometry=self.anthropometry,
-            som=self._new_som(),
             constraints=self.constraints,
         )
         info[f"init:body-{subject.body_id}"] = result.method
