@@ -10,6 +10,9 @@
 // Positions are DTrack room coordinates: millimetres, right-handed, Z up. For three.js (Y up)
 // use roomToThree below; for Unity see the README ("Writing a client").
 //
+// The subscription applies from the next frame on: one or two frames sent before it may still
+// carry every joint.
+//
 // A page served from another origin than the service needs that origin in the service's
 // `allowed_origins` setting (SOMTRACK_ALLOWED_ORIGINS); pages the service serves itself need
 // nothing. The connection comes back by itself (backoff 0.5 s .. 5 s) when the service restarts.

@@ -25,10 +25,15 @@ def subscribe_message(joints: list[str], rate_hz: float) -> str:
     )
 
 
-def format_frame(message: dict) -> list[str]:
+def format_frame(message: dict, joints: list[str]) -> list[str]:
+    """One line per subject and joint; frames that arrived before the service applied the
+    subscription still carry every joint, so pick ours here too."""
     lines = []
     for subject in message["subjects"]:
-        for name, joint in subject["joints"].items():
+        for name in joints:
+            joint = subject["joints"].get(name)
+            if joint is None:
+                continue
             pos = joint["position"]
             xyz = "nan nan nan" if pos is None else " ".join(f"{v:.1f}" for v in pos)
             lines.append(f"{message['frame']} {subject['id']} {name} {xyz} {joint['status']}")
@@ -56,7 +61,7 @@ async def run(url: str, joints: list[str], rate_hz: float, count: int | None) ->
                         continue
                     if message["type"] != "frame":
                         continue
-                    for line in format_frame(message):
+                    for line in format_frame(message, joints):
                         print(line, flush=True)
                     received += 1
                     if count is not None and received >= count:

@@ -72,6 +72,14 @@ const state = {
   fps: 0, latencyMs: null, subjects: {}, unlabeled: 0, health: null, dropped: null,
 };
 window.somtrackViewer = state; // read by tests and handy in the console
+// Where a joint is drawn, in client (CSS) pixels, or null: lets tests hover a joint.
+state.project = (subject, joint) => {
+  const mesh = subjectObjects.get(subject)?.spheres.get(joint);
+  if (!mesh || !mesh.visible) return null;
+  const v = mesh.position.clone().project(camera);
+  const rect = renderer.domElement.getBoundingClientRect();
+  return { x: rect.left + (v.x + 1) / 2 * rect.width, y: rect.top + (1 - v.y) / 2 * rect.height };
+};
 let skeleton = { joints: [], segments: [] };
 const subjectObjects = new Map(); // id -> {group, spheres: Map(joint -> mesh), bones}
 let unlabeledIds = [];
