@@ -6,8 +6,8 @@ and the condition switches. :meth:`Scene.take` evaluates any span of absolute ti
 :class:`~replay.stream.Take`: motions are pure functions of ``t``, and random events (dropouts,
 ghost reflections, stray-marker flickers) are drawn per 10 s *event block* from
 ``default_rng([seed, salt, block])``, so a chunk only needs the blocks it touches. Sensor noise
-is drawn per chunk from ``default_rng([seed, salt, first frame index])``; with the same rate and
-chunking the stream is byte-identical for a seed.
+is drawn per block of 256 frames, by frame index. So the arrays do not depend on how a span is
+chunked, and for a (scenario, seed, place, rate) the stream is byte-identical on every run.
 
 Markers of the subject are visible from frame 0 (dropouts begin after 1 s, the arm occlusion at
 3 s); ghosts may be there from the start, as on a real system.
@@ -26,6 +26,7 @@ from replay.motions import EXTENT, MOTIONS, walk
 from replay.stream import Take, apply_placement, place_transform
 
 SENSOR_NOISE_MM = 0.3
+NOISE_BLOCK = 256  # frames per sensor-noise draw
 EVENT_BLOCK_S = 10.0
 VOLUME_MM = (2800.0, 3800.0, 2200.0)  # x width, y depth, z height of the capture volume
 ARM = ("shoulder", "elbow", "wrist", "hand", "tip")
@@ -115,6 +116,7 @@ class Scene:
     place: str | None = None
     subjects: list[Subject] = field(init=False)
     spec: Scenario = field(init=False)
+    _noise_cache: tuple[int, FloatArray] | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.scenario not in _SCENARIOS:
@@ -165,8 +167,12 @@ class Scene:
         n_ghost = GHOST_SLOTS if self.spec.ghosts else 0
         return tuple(labels + [None] * n_ghost), tuple(owners + [None] * n_ghost)
 
-    def take(self, t: FloatArray, chunk_index: int = 0) -> Take:
-        """Evaluate the scene at times ``t`` (T,) s; ``chunk_index`` seeds the sensor noise."""
+    def take(self, t: FloatArray, first_frame: int = 0) -> Take:
+        """Evaluate the scene at times ``t`` (T,) s, frames ``first_frame ..`` of the stream.
+
+        The frame index (not the chunk) picks the sensor noise, so any chunking gives the same
+        stream.
+        """
         n = len(t)
         per = len(JOINTS) - 1
         labels, owners = self.slot_layout()
@@ -186,9 +192,9 @@ class Scene:
             markers[:, i * per : (i + 1) * per] = pos[:, 1:]
             body_pos[:, i] = pos[:, 0]
             body_rot[:, i] = rot2
-        noise = np.random.default_rng([self.seed, 2, chunk_index])
-        markers += noise.normal(0.0, SENSOR_NOISE_MM, markers.shape)
-        body_pos += noise.normal(0.0, SENSOR_NOISE_MM, body_pos.shape)
+        noise = self._noise(first_frame, n, markers.shape[1] + body_pos.shape[1])
+        markers += noise[:, : markers.shape[1]]
+        body_pos += noise[:, markers.shape[1] :]
         hidden = np.zeros(markers.shape[:2], bool)
         for i, s in enumerate(self.subjects):
             cols = slice(i * per, (i + 1) * per)
@@ -208,6 +214,20 @@ class Scene:
             body_positions=body_pos,
             body_rotations=body_rot,
         )
+
+    def _noise(self, first: int, count: int, points: int) -> FloatArray:
+        """(count, points, 3) mm Gaussian noise for frames ``first ..``, drawn per block of
+        NOISE_BLOCK frames from ``default_rng([seed, 2, block])`` (the last block is cached)."""
+        parts = []
+        for block in range(first // NOISE_BLOCK, (first + count - 1) // NOISE_BLOCK + 1):
+            if self._noise_cache is None or self._noise_cache[0] != block:
+                rng = np.random.default_rng([self.seed, 2, block])
+                draw = rng.normal(0.0, SENSOR_NOISE_MM, (NOISE_BLOCK, points, 3))
+                self._noise_cache = (block, draw)
+            lo = max(first - block * NOISE_BLOCK, 0)
+            hi = min(first + count - block * NOISE_BLOCK, NOISE_BLOCK)
+            parts.append(self._noise_cache[1][lo:hi])
+        return np.concatenate(parts) if parts else np.zeros((0, points, 3))
 
     def _blocks(self, t: FloatArray) -> range:
         if not len(t):
@@ -302,7 +322,7 @@ def iter_takes(scene: Scene, rate: float, chunk_s: float = 0.1) -> Iterator[Take
     size = max(16, round(rate * chunk_s))  # at low rates, whole chunks amortise their setup
     k = 0
     while True:
-        yield scene.take(frame_times(rate, k * size, size), chunk_index=k)
+        yield scene.take(frame_times(rate, k * size, size), first_frame=k * size)
         k += 1
 
 
@@ -316,7 +336,7 @@ def generate(
     scene = Scene(scenario, seed, place)
     total = round(duration * rate)
     parts = []
-    for take in iter_takes(scene, rate):
+    for take in iter_takes(scene, rate, chunk_s=5.0):
         parts.append(take)
         if sum(len(p) for p in parts) >= total:
             break

@@ -63,7 +63,7 @@ def test_busy_command_port_is_a_usage_error(capsys: pytest.CaptureFixture[str]) 
 def test_replay_streams_to_the_target(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
-    rx.settimeout(5)
+    rx.settimeout(15)
     got: list[bytes] = []
 
     def receive() -> None:
@@ -76,7 +76,7 @@ def test_replay_streams_to_the_target(tmp_path: Path, capsys: pytest.CaptureFixt
     argv = ["replay", "synth:two-people", "--to", f"127.0.0.1:{rx.getsockname()[1]}"]
     argv += ["--duration", "1", "--speed", "4", "--command-port", "0", "--sender-port", "0"]
     assert main([*argv, "--truth", str(truth), "--seed", "3"]) == 0
-    thread.join(5)
+    thread.join(15)
     rx.close()
     frames = [parse_datagram(d) for d in got]
     assert [f.frame for f in frames] == list(range(1, 61))

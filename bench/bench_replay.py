@@ -1,0 +1,110 @@
+"""Replay server: pacing accuracy at 50/120/300 Hz and synthetic generation speed.
+
+    python -m bench replay
+
+Pacing is measured at the receiver, in a separate process (so it does not share the sender's
+GIL): achieved rate, long-run drift (last arrival vs. the ideal timeline) and inter-datagram
+jitter |gap - period| as a fraction of the frame period. ``late p99`` is the sender's own
+report (wake-up after deadline).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import multiprocessing as mp
+import socket
+import time
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+from replay.server import ReplayServer
+from replay.sources import open_source
+from replay.synth import generate
+
+SECONDS = 4.0
+
+
+def _receive(sock: socket.socket, conn: Connection, count: int) -> None:
+    sock.settimeout(10)
+    stamps = []
+    try:
+        while len(stamps) < count:
+            sock.recv(65536)
+            stamps.append(time.perf_counter())
+    except TimeoutError:
+        pass
+    conn.send(stamps)
+
+
+async def _pace(rate: float, port: int) -> dict[str, float]:
+    source = open_source("synth:walk", rate=rate, duration=SECONDS)
+    async with ReplayServer(source, ("127.0.0.1", port), command_port=None) as srv:
+        await srv.finished()
+    return srv.stats
+
+
+def pacing(rate: float) -> tuple[float, ...]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", 0))
+    count = round(SECONDS * rate)
+    parent, child = mp.Pipe()
+    proc = mp.get_context("fork").Process(target=_receive, args=(sock, child, count))
+    proc.start()
+    stats = asyncio.run(_pace(rate, sock.getsockname()[1]))
+    stamps = np.asarray(parent.recv())
+    proc.join()
+    sock.close()
+    period = 1.0 / rate
+    gaps = np.diff(stamps)
+    span = stamps[-1] - stamps[0]
+    jitter = np.abs(gaps - period) / period
+    return (
+        rate,
+        len(stamps),
+        (len(stamps) - 1) / span,
+        (span - (len(stamps) - 1) * period) * 1000.0,
+        *np.percentile(jitter, [50, 99]),
+        jitter.max(),
+        stats.get("late_ms_p99", float("nan")),
+    )
+
+
+def generation(name: str, rate: float, seconds: float) -> tuple[str, float, float]:
+    t0 = time.perf_counter()
+    take = generate(name, duration=seconds, rate=rate, seed=1)
+    arrays = len(take) / (time.perf_counter() - t0)
+    source = open_source(f"synth:{name}", rate=rate, seed=1)
+    t0 = time.perf_counter()
+    n = sum(1 for _ in itertools.islice(source, round(seconds * rate)))
+    datagrams = n / (time.perf_counter() - t0)
+    return name, arrays, datagrams
+
+
+def main() -> None:
+    print(
+        f"## replay: pacing ({SECONDS:g} s of synth:walk per rate, receiver in another process)\n"
+    )
+    print(
+        "| rate Hz | datagrams | achieved Hz | drift ms | jitter p50 | jitter p99 | jitter max | sender late p99 ms |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for rate in (50.0, 120.0, 300.0):
+        r = pacing(rate)
+        print(
+            f"| {r[0]:g} | {r[1]} | {r[2]:.3f} | {r[3]:+.2f} | {r[4]:.3f} | {r[5]:.3f} | "
+            f"{r[6]:.3f} | {r[7]:.3f} |"
+        )
+    print("\njitter = |inter-datagram gap - period| / period.\n")
+    print("## replay: synthetic generation (60 s at 300 Hz)\n")
+    print("| scenario | arrays frames/s | datagrams frames/s |")
+    print("|---|---|---|")
+    for name in ("walk", "stress", "crowd"):
+        n, a, d = generation(name, 300.0, 60.0 if name != "crowd" else 20.0)
+        print(f"| {n} | {a:,.0f} | {d:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()
