@@ -87,9 +87,9 @@ def main() -> None:
     print(
         f"## replay: pacing ({SECONDS:g} s of synth:walk per rate, receiver in another process)\n"
     )
-    print(
-        "| rate Hz | datagrams | achieved Hz | drift ms | jitter p50 | jitter p99 | jitter max | sender late p99 ms |"
-    )
+    cols = ["rate Hz", "datagrams", "achieved Hz", "drift ms"]
+    cols += ["jitter p50", "jitter p99", "jitter max", "sender late p99 ms"]
+    print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|---|")
     for rate in (50.0, 120.0, 300.0):
         r = pacing(rate)
