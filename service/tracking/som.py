@@ -18,14 +18,19 @@ lengths for joints no marker claimed (:func:`restore_lengths`): they keep their 
 parent but get back their reference length, so an occluded limb does not collapse onto its
 neighbours. Labels come from nearest neighbours (:func:`match_nearest`).
 
-``adapt`` is vectorised over neurons (one stimulus at a time, because the online rule is
-sequential); ``adapt_reference`` is the same algorithm as plain Python loops, kept for the tests.
+``backend="numpy"`` is vectorised over neurons (one stimulus at a time, because the online rule
+is sequential); ``backend="numba"`` runs the same loops compiled (the per-stimulus numpy calls
+cost ~10 us each, which dominates at ~19 neurons); ``"auto"`` is numba.
+``adapt_reference`` is the algorithm as plain Python loops, kept for the tests.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
+import numba  # a declared dependency; compiled kernel ~10x faster than numpy calls here
 import numpy as np
 from numpy.typing import NDArray
 
@@ -67,6 +72,7 @@ class SelfOrganizingMap:
         iterations: int = 4,
         tolerance: float = 0.5,
         stimulus_gate: float | None = None,
+        backend: str = "auto",
     ) -> None:
         self.epsilon = epsilon
         self.epsilon_others = epsilon_others
@@ -75,6 +81,7 @@ class SelfOrganizingMap:
         self.iterations = iterations
         self.tolerance = tolerance
         self.stimulus_gate = stimulus_gate
+        self.backend = backend
 
     def _check(self) -> None:
         for name in ("epsilon", "epsilon_others"):
@@ -87,6 +94,8 @@ class SelfOrganizingMap:
                 raise ValueError(f"{name} must be > 0 mm, got {value!r}")
         if not isinstance(self.iterations, int) or self.iterations < 1:
             raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
 
     def fit(
         self, prototypes: FloatArray, fixed: NDArray[np.bool_] | None = None
@@ -134,6 +143,12 @@ class SelfOrganizingMap:
         if len(x_all) == 0 or self.fixed_.all():
             return m
         eps_b, eps_o, k_o = self._rates()
+        if self.backend in ("numba", "auto"):
+            kernel = _compiled_kernel()
+            self.n_iter_ = int(
+                kernel(m, x_all, self.fixed_, eps_b, eps_o, k_o, n_iter, self.tolerance)
+            )
+            return m
         free = ~self.fixed_
         eps = np.where(free, eps_o, 0.0)
         blocked = np.where(free, 0.0, np.inf)  # fixed neurons never win
@@ -192,6 +207,68 @@ class SelfOrganizingMap:
             previous = mean
         self.prototypes_ = np.array(m, dtype=np.float64)
         return self.prototypes_
+
+
+BACKENDS = ("auto", "numpy", "numba")
+
+
+def _adapt_kernel(
+    m: FloatArray,
+    x_all: FloatArray,
+    fixed: NDArray[np.bool_],
+    eps_b: float,
+    eps_o: float,
+    k_o: float,
+    n_iter: int,
+    tolerance: float,
+) -> int:
+    """The online rule as scalar loops over (J, 3) ``m`` in place; returns the passes made."""
+    n_j = m.shape[0]
+    previous = np.inf
+    done = 0
+    g2 = np.empty(n_j)
+    for _ in range(n_iter):
+        total = 0.0
+        for xi in range(x_all.shape[0]):
+            best, best_d = -1, np.inf
+            for i in range(n_j):
+                if fixed[i]:
+                    continue
+                d = 0.0
+                for k in range(3):
+                    diff = x_all[xi, k] - m[i, k]
+                    d += diff * diff
+                if d < best_d:
+                    best, best_d = i, d
+            total += math.sqrt(best_d)
+            for i in range(n_j):
+                g = 0.0
+                for k in range(3):
+                    diff = m[i, k] - m[best, k]
+                    g += diff * diff
+                g2[i] = g
+            for i in range(n_j):
+                if fixed[i]:
+                    continue
+                rate = eps_b if i == best else eps_o * math.exp(-k_o * g2[i])
+                for k in range(3):
+                    m[i, k] += rate * (x_all[xi, k] - m[i, k])
+        done += 1
+        mean = total / x_all.shape[0]
+        if abs(previous - mean) < tolerance:
+            break
+        previous = mean
+    return done
+
+
+_KERNEL: list[Callable[..., Any]] = []
+
+
+def _compiled_kernel() -> Callable[..., Any]:
+    """The numba-compiled ``_adapt_kernel`` (compiled on first use, cached on disk)."""
+    if not _KERNEL:
+        _KERNEL.append(numba.njit(cache=True, nogil=True)(_adapt_kernel))
+    return _KERNEL[0]
 
 
 def match_nearest(positions: FloatArray, markers: FloatArray, gate: float) -> IntArray:

@@ -23,8 +23,9 @@ def test_distance_expansion_matches_direct_differences() -> None:
     assert fast.min() >= 0.0  # clipped: equal points never come out negative
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
 @pytest.mark.parametrize("seed", range(5))
-def test_vectorised_adapt_equals_reference_loop(seed: int) -> None:
+def test_vectorised_adapt_equals_reference_loop(seed: int, backend: str) -> None:
     rng = np.random.default_rng(seed)
     protos = rng.uniform(-800, 800, (12, 3))
     markers = protos[1:] + rng.normal(0, 60, (11, 3))
@@ -32,7 +33,7 @@ def test_vectorised_adapt_equals_reference_loop(seed: int) -> None:
     fixed = np.zeros(12, bool)
     fixed[0] = True
     kw = {"epsilon": 0.5, "epsilon_others": 0.05, "sigma": 100.0, "iterations": 6}
-    fast = SelfOrganizingMap(**kw).fit(protos, fixed)
+    fast = SelfOrganizingMap(**kw, backend=backend).fit(protos, fixed)
     slow = SelfOrganizingMap(**kw).fit(protos, fixed)
     fast.adapt(markers)
     slow.adapt_reference(markers)
@@ -42,9 +43,10 @@ def test_vectorised_adapt_equals_reference_loop(seed: int) -> None:
     assert not np.allclose(fast.prototypes_[1:], protos[1:])
 
 
-def test_winner_moves_by_epsilon_and_others_much_less() -> None:
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_winner_moves_by_epsilon_and_others_much_less(backend: str) -> None:
     protos = np.array([[0.0, 0, 0], [100.0, 0, 0], [2000.0, 0, 0]])
-    som = SelfOrganizingMap(iterations=1).fit(protos)
+    som = SelfOrganizingMap(iterations=1, backend=backend).fit(protos)
     som.adapt(np.array([[0.0, 200.0, 0.0]]))
     m = som.prototypes_
     assert np.allclose(m[0], [0, 100, 0])  # winner: eps 0.5 of the way
@@ -53,9 +55,10 @@ def test_winner_moves_by_epsilon_and_others_much_less() -> None:
     assert np.allclose(m[2], protos[2], atol=1e-6)  # far neuron: kernel ~ 0
 
 
-def test_iterations_stop_when_converged() -> None:
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_iterations_stop_when_converged(backend: str) -> None:
     protos = np.array([[0.0, 0, 0], [500.0, 0, 0]])
-    som = SelfOrganizingMap(iterations=50, tolerance=0.5).fit(protos)
+    som = SelfOrganizingMap(iterations=50, tolerance=0.5, backend=backend).fit(protos)
     som.adapt(np.array([[10.0, 0, 0], [510.0, 0, 0]]))
     assert 1 < som.n_iter_ < 50
     assert np.allclose(som.prototypes_, [[10, 0, 0], [510, 0, 0]], atol=1.0)
@@ -67,6 +70,7 @@ def test_iterations_stop_when_converged() -> None:
         ({"epsilon": 1.5}, "epsilon must be in \\[0, 1\\], got 1.5"),
         ({"sigma": 0.0}, "sigma must be > 0 mm, got 0.0"),
         ({"iterations": 0}, "iterations must be an int >= 1, got 0"),
+        ({"backend": "gpu"}, "backend must be one of auto, numpy, numba, got 'gpu'"),
     ],
 )
 def test_bad_parameters(kw: dict[str, float], message: str) -> None:
@@ -97,3 +101,15 @@ def test_restore_lengths_keeps_direction_and_length() -> None:
     out = restore_lengths(pos, parents, lengths, np.array([False, False, True]))
     assert np.allclose(out[2], [300.0, 250.0, 0.0])
     assert np.array_equal(out[:2], pos[:2])
+
+
+def test_stimulus_gate_skips_far_markers() -> None:
+    protos = np.array([[0.0, 0, 0], [300.0, 0, 0]])
+    near, far = np.array([[20.0, 0, 0]]), np.array([[0.0, 3000.0, 0]])
+    for backend in ("numpy", "numba"):
+        gated = SelfOrganizingMap(iterations=1, stimulus_gate=500.0, backend=backend).fit(protos)
+        gated.adapt(np.vstack([near, far]))
+        assert np.allclose(gated.prototypes_[0], [10.0, 0, 0])  # only the near marker pulled
+        paper = SelfOrganizingMap(iterations=1, backend=backend).fit(protos)
+        paper.adapt(np.vstack([near, far]))
+        assert paper.prototypes_[0][1] > 1000  # the paper's SOM follows the stray marker
