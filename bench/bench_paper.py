@@ -150,6 +150,7 @@ def bench_pca() -> None:
 def _tree_rate(
     items: list[tuple[FrameInput, NDArray[np.int64], SegmentLengths, SegmentLengths]],
     sk: Skeleton,
+    tree_ms: list[float] | None = None,
 ) -> dict[str, str]:
     res: dict[str, str] = {}
     for lengths_kind in ("measured", "estimated"):
@@ -158,9 +159,12 @@ def _tree_rate(
             nodes = []
             for frame, rows, measured, estimated in items:
                 lengths = measured if lengths_kind == "measured" else estimated
+                t0 = time.perf_counter()
                 tree = TreeInitializer(sk, lengths, constraints=constraints).fit(
                     frame.markers, frame.body_positions[0], frame.body_rotations[0]
                 )
+                if tree_ms is not None and constraints and lengths_kind == "measured":
+                    tree_ms.append((time.perf_counter() - t0) * 1e3)
                 ok += tree.marker_index_.tolist() == rows.tolist()
                 nodes.append(tree.nodes_expanded_)
             key = f"{lengths_kind}/{'with' if constraints else 'without'}"
@@ -169,7 +173,7 @@ def _tree_rate(
     return res
 
 
-def bench_tree() -> None:
+def bench_tree(tree_ms: list[float]) -> None:
     print("### Tree-based initialization (paper 6.2: 80 %, 100 % with additional constraints)\n")
     print(
         "Fully correct frames (every joint's marker right). *measured*: the subject's own "
@@ -198,14 +202,14 @@ def bench_tree() -> None:
         groups.append((label, sk17, takes))  # type: ignore[arg-type]
     for label, sk, takes in groups:
         items = []
-        per = 150 // len(takes) + 1
+        per = (40 if "distractors" in label else 150) // len(takes) + 1
         for take in takes:
             measured = measured_lengths(take, sk)
             for k in sampled_frames(take, per, rng):
                 frame, _, _, rows = frame_of(take, k, sk, rng)
                 estimated = reference_lengths(sk, None, frame.body_positions[0])
                 items.append((frame, rows, measured, estimated))
-        r = _tree_rate(items, sk)
+        r = _tree_rate(items, sk, tree_ms if "paper markers" in label else None)
         print(
             f"| {label} | {len(items)} | {r['measured/without']} | {r['measured/with']} | "
             f"{r['estimated/without']} | {r['estimated/with']} | "
@@ -268,7 +272,8 @@ def bench_som(all_times: list[float]) -> None:
         "loses track in the 2 s full-arm occlusion)\n"
     )
     print(
-        "Cold start (auto init, nothing from the truth), ε 0.5 / others 0.05, σ 100 mm, 4 "
+        "Cold start (auto init, nothing from the truth), epsilon 0.5 / others 0.05, sigma 100 mm, "
+        "4 "
         "iterations, 60 Hz. Labels correct = fraction of marker labels right; the window "
         "columns split the take in thirds, to show errors cascading.\n"
     )
@@ -349,15 +354,42 @@ def _p(v: float | None) -> str:
     return "n/a" if v is None else f"{100 * v:.1f} %"
 
 
-def bench_speed(times: list[float]) -> None:
-    t = np.array(times) * 1e3
-    print("### Per-frame tracker time (one core, all SOM runs above)\n")
-    print("| frames | p50 | p99 | max | frames/s at p50 | headroom over 300 Hz (p99) |")
-    print("|---|---|---|---|---|---|")
+def bench_speed(tree_ms: list[float]) -> None:
+    print("### Per-frame time (one core)\n")
+    print(
+        "Tracking frames of synth:walk (30 s, 18 markers, one subject) after a warm-up; "
+        "initialization = one tree fit of the tree benchmark above (paper markers).\n"
+    )
+    print("| what | backend | frames | p50 | p99 | frames/s at p50 | headroom over 300 Hz (p99) |")
+    print("|---|---|---|---|---|---|---|")
+    sk = load_skeleton("paper-19")
+    take = synth_take("walk", 11, 30.0)
+    rng = np.random.default_rng(0)
+    frames = [frame_of(take, k, sk, rng)[0] for k in range(len(take.t))]  # type: ignore[attr-defined]
+    for backend in ("numba", "numpy"):
+        tracker = PaperTracker(sk, rate_hz=RATE)
+        tracker.update(frames[0])
+        for f in frames[1:30]:  # warm-up (numba loads its cached kernel on first use)
+            tracker.update(f)
+        for subject in tracker._subjects.values():
+            assert subject.som is not None
+            subject.som.backend = backend
+        times = []
+        for f in frames[30:]:
+            t0 = time.perf_counter()
+            tracker.update(f)
+            times.append(time.perf_counter() - t0)
+        t = np.array(times) * 1e3
+        p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
+        print(
+            f"| SOM tracking | {backend} | {len(t)} | {p50:.3f} ms | {p99:.3f} ms | "
+            f"{1e3 / p50:.0f} | {(1e3 / 300) / p99:.1f}x |"
+        )
+    t = np.array(tree_ms)
     p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
     print(
-        f"| {len(t)} | {p50:.3f} ms | {p99:.3f} ms | {t.max():.1f} ms | {1e3 / p50:.0f} | "
-        f"{(1e3 / 300) / p99:.1f}x |"
+        f"| tree initialization | numpy | {len(t)} | {p50:.1f} ms | {p99:.1f} ms | "
+        f"{1e3 / p50:.0f} | {(1e3 / 300) / p99:.2f}x |"
     )
     print()
 
@@ -365,10 +397,10 @@ def bench_speed(times: list[float]) -> None:
 def main() -> None:
     t0 = time.perf_counter()
     bench_pca()
-    bench_tree()
-    times: list[float] = []
-    bench_som(times)
-    bench_speed(times)
+    tree_ms: list[float] = []
+    bench_tree(tree_ms)
+    bench_som([])
+    bench_speed(tree_ms)
     print(f"(paper bench: {time.perf_counter() - t0:.0f} s)")
 
 
