@@ -222,7 +222,13 @@ def pose_markers(body: BodyModel, pose: Pose) -> tuple[FloatArray, FloatArray]:
     wobble = {
         (a, b): 1.0 + WOBBLE[s] * w[:, k] for k, (s, a, b) in enumerate(SEGMENTS)
     }  # (T,) length factor per segment
-    prox = PROXIMAL_WOBBLE * w[:, len(SEGMENTS) :].reshape(n, 4, 3)  # shoulder/pelvis markers
+    # The shoulder markers slide over the trunk by up to PROXIMAL_WOBBLE; the pelvis markers
+    # (on the bony ASIS) by a quarter of that, before the thigh wobble moves them (_wobble_leg).
+    prox = (
+        PROXIMAL_WOBBLE
+        * w[:, len(SEGMENTS) :].reshape(n, 4, 3)
+        * np.array([1, 1, 0.25, 0.25])[None, :, None]
+    )
 
     yaw = rotation(2, g("yaw"))
     trunk = yaw @ rotation(0, -g("lean")) @ rotation(1, g("side"))
@@ -238,14 +244,17 @@ def pose_markers(body: BodyModel, pose: Pose) -> tuple[FloatArray, FloatArray]:
         pel = _apply(pelvis, (sign * L["pelvis_width"] / 2, 0.0, 0.0))
         out[:, J[f"{side}_pelvis"]] = pel + prox[:, k + 2]
         _arm(out, body, pose, trunk, side, sign, wobble)
-        _leg(out, body, pose, yaw, side, sign, wobble)
+        _leg(out, body, pose, yaw, side, sign)
 
-    # Ground the lowest foot marker: pelvis height = what keeps min(ankle, toe) on the floor.
+    # Ground the lowest foot marker: pelvis height = what keeps min(ankle, toe) on the floor,
+    # computed on the nominal legs so skin wobble never moves the whole body.
     lowest = np.minimum(
         np.minimum(out[:, J["l_ankle"], 2], out[:, J["r_ankle"], 2]) - L["ankle_height"],
         np.minimum(out[:, J["l_foot"], 2], out[:, J["r_foot"], 2]) - TOE_HEIGHT,
     )
     out[:, :, 2] -= lowest[:, None]
+    for side in ("l", "r"):
+        _wobble_leg(out, side, wobble)
     out[:, :, 0] += g("x")[:, None]
     out[:, :, 1] += g("y")[:, None]
     return out, head_rot
@@ -288,15 +297,9 @@ def _arm(
 
 
 def _leg(
-    out: FloatArray,
-    body: BodyModel,
-    pose: Pose,
-    yaw: FloatArray,
-    side: str,
-    sign: float,
-    wobble: dict[tuple[str, str], FloatArray],
+    out: FloatArray, body: BodyModel, pose: Pose, yaw: FloatArray, side: str, sign: float
 ) -> None:
-    """Fill knee, ankle, foot of one leg in ``out`` (relative to the pelvis centre)."""
+    """Fill knee, ankle, foot of one leg in ``out`` with *nominal* lengths (no wobble yet)."""
     g, L = pose.get, body.lengths
     thigh = yaw @ rotation(0, g(f"{side}_hip_flex")) @ rotation(1, -sign * g(f"{side}_hip_abd"))
     shank = thigh @ rotation(0, -g(f"{side}_knee"))
@@ -307,12 +310,27 @@ def _leg(
         (shank, "shank", "ankle", DOWN),
         (foot, "foot", "foot", FOOT_DIR),
     ):
-        name = f"{side}_{joint}"
-        parent = JOINTS[_PARENT[J[name]]]
-        length = L[seg] * wobble[(parent, name)]
         unit = np.asarray(direction) / np.linalg.norm(direction)
-        prev = prev + _apply(frame, unit) * length[:, None]
-        out[:, J[name]] = prev
+        prev = prev + _apply(frame, unit) * L[seg]
+        out[:, J[f"{side}_{joint}"]] = prev
+
+
+def _wobble_leg(out: FloatArray, side: str, wobble: dict[tuple[str, str], FloatArray]) -> None:
+    """Apply the skin wobble to a grounded leg from the ankle *upwards* (and out to the toe).
+
+    Done this way round because leg wobble propagated down the chain would lift and drop the
+    whole body by the thigh's +-12 %; upwards, the ankle stays put, the knee marker slides along
+    the shank and the pelvis marker along the thigh, and every segment keeps its own wobble.
+    """
+    pelvis, knee, ankle, foot = (J[f"{side}_{j}"] for j in ("pelvis", "knee", "ankle", "foot"))
+    nominal = out[:, [pelvis, knee, ankle, foot]].copy()
+    out[:, foot] = nominal[:, 2] + (nominal[:, 3] - nominal[:, 2]) * _f(wobble, ankle, foot)
+    out[:, knee] = nominal[:, 2] + (nominal[:, 1] - nominal[:, 2]) * _f(wobble, knee, ankle)
+    out[:, pelvis] = out[:, knee] + (nominal[:, 0] - nominal[:, 1]) * _f(wobble, pelvis, knee)
+
+
+def _f(wobble: dict[tuple[str, str], FloatArray], a: int, b: int) -> FloatArray:
+    return wobble[(JOINTS[a], JOINTS[b])][:, None]
 
 
 #: Parent index per joint (paper-19 tree): arms and pelvis markers hang off the head.

@@ -84,7 +84,7 @@ def test_tpose_geometry_faces_plus_y_with_right_at_plus_x() -> None:
     assert p["r_tip"][0] > p["r_wrist"][0] > p["r_shoulder"][0] > 0 > p["l_shoulder"][0]
     assert abs(p["r_tip"][2] - p["r_shoulder"][2]) < 50  # arms horizontal
     assert p["l_foot"][1] > p["l_ankle"][1]  # toes point forward (+y)
-    assert min(p["l_foot"][2], p["r_foot"][2]) == pytest.approx(25.0)  # on the floor
+    assert min(p["l_foot"][2], p["r_foot"][2]) == pytest.approx(25.0, abs=3.0)  # on the floor
     np.testing.assert_allclose(rot[0], np.eye(3), atol=1e-12)
     assert 1400 < p["head"][2] < 1750
 
