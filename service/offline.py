@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -168,13 +169,20 @@ def run_label(args: argparse.Namespace) -> int:
             out.write(json.dumps(message, separators=(",", ":")) + "\n")
     except RecordingError as exc:
         raise _usage(str(exc)) from None
+    except BrokenPipeError:  # `somtrack label x | head`: the reader left, which is fine
+        _quiet_stdout()
+        return 0
     finally:
         progress.close()
         if out is not sys.stdout:
             out.close()
-        else:
-            out.flush()
     return 0
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush cannot raise again."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
 
 
 def _read_messages(path: Path) -> Iterator[dict[str, Any]]:
@@ -220,8 +228,9 @@ def run_eval(args: argparse.Namespace) -> int:
         if not p.is_file():
             raise _usage(f"{p}: no such file")
     summary = score_files(output, truth)
-    if args.json:
-        print(json.dumps(summary.to_dict(), indent=2))
-    else:
-        print(summary.table())
+    try:
+        print(json.dumps(summary.to_dict(), indent=2) if args.json else summary.table())
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _quiet_stdout()
     return 0 if summary.frames else 1

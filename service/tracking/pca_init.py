@@ -129,14 +129,14 @@ def assign_markers(
 # trade places: the 2D model has no depth, so a toe marker 15 cm in front of the ankle can win
 # the ankle neuron. Measured on 200 synthetic T-poses: no training 100 %, these rates 100 %,
 # eps 0.5 x 20 passes 80 %. A gentle pass keeps the alignment and still pulls the neurons on.
-TRAINING = {"epsilon": 0.2, "epsilon_others": 0.02, "sigma": 100.0, "iterations": 2}
+TRAINING_EPSILON = (0.2, 0.02)  # winner, others
 
 
 class PcaInitializer:
     """Paper 4.2 as an estimator: ``PcaInitializer(skeleton).fit(markers, head_pos, head_rot)``.
 
     Learned: ``axes_`` (3, 3) body axes, ``initial_pose_`` (J, 3) mm the scaled reference pose,
-    ``positions_`` (J, 3) mm after SOM training (``som``, default the gentle ``TRAINING`` rates,
+    ``positions_`` (J, 3) mm after SOM training (``som``, default the gentle ``TRAINING_EPSILON`` rates,
     ``train_iterations`` passes), ``marker_index_`` (J,) int (-1 for the head and
     unassigned joints), ``cost_`` mean joint-to-marker distance (mm) of the assignment.
     """
@@ -169,7 +169,11 @@ class PcaInitializer:
         self.initial_pose_ = pose.copy()
         fixed = np.zeros(sk.n_joints, bool)
         fixed[sk.head] = True
-        som = self.som if self.som is not None else SelfOrganizingMap(**TRAINING)
+        som = (
+            self.som
+            if self.som is not None
+            else SelfOrganizingMap(epsilon=TRAINING_EPSILON[0], epsilon_others=TRAINING_EPSILON[1])
+        )
         som.fit(pose, fixed)
         som.adapt(markers, iterations=self.train_iterations)
         self.positions_ = som.prototypes_.copy()
