@@ -51,7 +51,9 @@ class Service:
         self.skeleton = load_skeleton(settings.skeleton)
         self.tracker_kind = settings.tracker_kind if tracker is None else type(tracker).__name__
         self.tracker = tracker or make_tracker(settings.tracker_kind, self.skeleton)
-        self.sinks = build_sinks(settings, self.skeleton) if sinks is None else sinks
+        self.sinks = (
+            build_sinks(settings, self.skeleton, self.metrics.registry) if sinks is None else sinks
+        )
         self.recorder: RotatingRecorder | None = None
         self.publisher = Publisher(
             hello_message(self.skeleton),

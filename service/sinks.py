@@ -42,16 +42,23 @@ def _load(module: str, cls: str, setting: str) -> Any:
     return factory
 
 
-def build_sinks(settings: Settings, skeleton: Any = None) -> list[FrameSink]:
+def build_sinks(settings: Settings, skeleton: Any = None, registry: Any = None) -> list[FrameSink]:
     """The sinks ``settings`` asks for: ``NatsSink`` for ``nats``, ``LslSink`` for ``lsl``.
 
     ``skeleton`` (a ``service.tracking.skeleton.Skeleton``) is loaded from the settings when
-    not given. Raises :class:`SinkError` with one line naming the setting.
+    not given. ``registry`` (the service's ``CollectorRegistry``) gets the sinks' own metrics
+    (``somtrack_nats_*``). Raises :class:`SinkError` with one line naming the setting.
     """
     sinks: list[FrameSink] = []
     if settings.nats:
         nats_sink = _load("service.nats_bridge", "NatsSink", "nats")
-        options = {"subject": settings.nats_subject} if settings.nats_subject else {}
+        options: dict[str, Any] = (
+            {"subject": settings.nats_subject} if settings.nats_subject else {}
+        )
+        if registry is not None:
+            options["registry"] = registry
+        if skeleton is not None:
+            options["skeleton"] = skeleton  # the sink answers hello requests of relays
         sinks.append(nats_sink(settings.nats, **options))
     if settings.lsl:
         lsl_sink = _load("service.lsl_outlet", "LslSink", "lsl")
