@@ -19,8 +19,10 @@ is rejected by both the SDK (when the eaten blocks do not fit) and us (always).
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import MISSING, dataclass, fields
+from itertools import repeat
 from typing import Any
 
 from protocol.errors import (
@@ -83,6 +85,89 @@ _U32 = 0xFFFFFFFF
 MAX_COUNT = 0xFFFF
 
 _BLOCK = re.compile(r"\[([^\[\]]*)\]")
+# Values per block of one item in DTrack's canonical layout (what the SDK reads, no extras).
+_LAYOUT_3D = (2, 3)
+_LAYOUT_6D = (2, 6, 9)
+
+
+def _fixed_items(rest: str, layout: tuple[int, ...]) -> tuple[int, list[str] | None]:
+    """``(count, tokens)`` when ``rest`` is a count and exactly that many items laid out as
+    ``layout``, else ``(count or -1, None)``.
+
+    The brackets become tokens of their own, so one C-level ``split`` tokenises the line and a
+    few slice comparisons prove the layout: each block holds exactly its values, whatever the
+    spacing between items. Faster than a regex over the line by about half.
+    """
+    i = rest.find("[")
+    try:
+        n = int(rest[:i])
+    except ValueError:
+        return -1, None
+    toks = rest[i:].replace("[", " [ ").replace("]", " ] ").split()
+    width = sum(layout) + 2 * len(layout)
+    if not 0 < n <= MAX_COUNT or len(toks) != width * n:
+        return n, None
+    opening, closing = ["["] * n, ["]"] * n
+    pos = 0
+    for k in layout:
+        if toks[pos::width] != opening or toks[pos + k + 1 :: width] != closing:
+            return n, None
+        pos += k + 2
+    return n, toks
+
+
+def _slot_setters(cls: type, *names: str) -> list[Callable[[object, object], None]]:
+    return [getattr(cls, name).__set__ for name in names]
+
+
+# The hot paths build hundreds of Markers per datagram. A frozen dataclass __init__ stores
+# each field through object.__setattr__(self, "name", value), about three times the cost of
+# storing through the slot descriptor directly; these builders do the latter and give objects
+# equal in every way to the normal constructor's (the class has no __post_init__).
+_new = object.__new__
+_consume: Callable[[Iterable[object]], None] = deque[object](maxlen=0).extend
+_set_marker_id, _set_marker_q, _set_marker_pos = _slot_setters(Marker, "id", "quality", "position")
+_set_body_id, _set_body_q, _set_body_pos, _set_body_rot, _set_body_ang = _slot_setters(
+    Body, "id", "quality", "position", "rotation", "angles"
+)
+
+
+def _new_markers(
+    ids: list[int], qualities: Iterable[float], positions: Iterable[Vec3]
+) -> tuple[Marker, ...]:
+    """Markers built column by column with C-level loops (map, consumed by a 0-length deque):
+    no Python bytecode runs per marker."""
+    markers = tuple(map(_new, repeat(Marker, len(ids))))
+    _consume(map(_set_marker_id, markers, ids))
+    _consume(map(_set_marker_q, markers, qualities))
+    _consume(map(_set_marker_pos, markers, positions))
+    return markers
+
+
+_FRAME_DEFAULTS: dict[str, Any] = {
+    f.name: f.default for f in fields(Frame) if f.default is not MISSING
+}
+_frame_setters = {f.name: getattr(Frame, f.name).__set__ for f in fields(Frame)}
+
+
+def _new_frame(values: Fields) -> Frame:
+    """``Frame(**values)`` through the slot descriptors (see _new_markers for why)."""
+    frame = _new(Frame)
+    for name, value in (_FRAME_DEFAULTS | values).items():
+        _frame_setters[name](frame, value)
+    return frame
+
+
+def _new_body(ident: int, quality: float, position: Vec3, rotation: Mat3, angles: Vec3) -> Body:
+    b = _new(Body)
+    _set_body_id(b, ident)
+    _set_body_q(b, quality)
+    _set_body_pos(b, position)
+    _set_body_rot(b, rotation)
+    _set_body_ang(b, angles)
+    return b
+
+
 _TOKEN = re.compile(r"[^\s\[\]]+")
 
 Fields = dict[str, Any]
@@ -187,6 +272,33 @@ def _read_6dcal(rest: str, out: Fields) -> None:
 
 
 def _read_6d(rest: str, out: Fields) -> None:
+    # Fast path for the canonical layout (see _fixed_items); anything else, including every
+    # error, takes the general block-by-block path.
+    n, toks = _fixed_items(rest, _LAYOUT_6D)
+    if toks:
+        ids = list(map(int, toks[1::23]))
+        if min(ids) >= 0 and max(ids) <= MAX_COUNT:
+            out["bodies"] = tuple(
+                _body_from_tokens(ident, toks, k)
+                for ident, k in zip(ids, range(0, 23 * n, 23), strict=True)
+            )
+            return
+    _read_6d_blocks(rest, out)
+
+
+def _body_from_tokens(ident: int, toks: list[str], k: int) -> Body:
+    """The body whose ``[`` is ``toks[k]``: ``[ id q ] [ x y z η θ φ ] [ b0 … b8 ]``."""
+    v = list(map(float, toks[k + 5 : k + 11] + toks[k + 13 : k + 22]))
+    return _new_body(
+        ident,
+        float(toks[k + 2]),
+        (v[0], v[1], v[2]),
+        ((v[6], v[9], v[12]), (v[7], v[10], v[13]), (v[8], v[11], v[14])),
+        (v[3], v[4], v[5]),
+    )
+
+
+def _read_6d_blocks(rest: str, out: Fields) -> None:
     head, blocks = _header(rest, 1)
     n = _count(head[0])
     _need_blocks(blocks, 3 * n, "6d")
@@ -450,6 +562,19 @@ def _read_6di(rest: str, out: Fields) -> None:
 
 
 def _read_3d(rest: str, out: Fields) -> None:
+    # Fast path for the canonical layout (see _fixed_items): numbers converted column by
+    # column and Markers built by C-level loops; anything else takes the general path.
+    _n, toks = _fixed_items(rest, _LAYOUT_3D)
+    if toks:
+        positions = zip(
+            map(float, toks[5::9]), map(float, toks[6::9]), map(float, toks[7::9]), strict=True
+        )
+        out["markers"] = _new_markers(list(map(int, toks[1::9])), map(float, toks[2::9]), positions)
+        return
+    _read_3d_blocks(rest, out)
+
+
+def _read_3d_blocks(rest: str, out: Fields) -> None:
     head, blocks = _header(rest, 1)
     n = _count(head[0])
     _need_blocks(blocks, 2 * n, "3d")
@@ -552,18 +677,24 @@ def _decode(data: bytes) -> list[str]:
             f"datagram of {len(data)} bytes (limit {MAX_DATAGRAM - 1})", kind="datagram"
         )
     # The SDK treats the buffer as a C string: the first NUL ends it.
-    data = data.split(b"\0", 1)[0]
+    nul = data.find(b"\0")
+    if nul >= 0:
+        data = data[:nul]
     try:
         text = data.decode("ascii")
     except UnicodeDecodeError as exc:
         raise NonAsciiError(
             f"byte 0x{data[exc.start]:02x} at offset {exc.start} is not ASCII", kind="datagram"
         ) from None
-    if "\r" in text:
-        text = text.replace("\r\n", "\n").replace("\r", "\n")
-    if not text.strip():
+    if not text or text.isspace():
         raise EmptyDatagramError("empty datagram", kind="datagram")
-    return text.split("\n")
+    lines = text.split("\n")
+    if "\r" in text:
+        # CR LF is one line end (the common case: strip the CR); a lone CR is one too.
+        lines = [line[:-1] if line.endswith("\r") else line for line in lines]
+        if any("\r" in line for line in lines):
+            lines = [part for line in lines for part in line.split("\r")]
+    return lines
 
 
 def _line_error(fault: Exception, line: str, lineno: int, keyword: str) -> LineError:
@@ -626,7 +757,7 @@ def parse_datagram(data: bytes) -> Frame:
     out, _ = _parse(data, strict=True)
     if "frame" not in out:
         raise MissingFrameCounterError("datagram has no 'fr' line", kind="datagram")
-    return Frame(**out)
+    return _new_frame(out)
 
 
 def parse_datagram_lenient(data: bytes) -> ParseResult:
@@ -644,7 +775,7 @@ def parse_datagram_lenient(data: bytes) -> ParseResult:
     if "frame" not in out:
         missing = MissingFrameCounterError("datagram has no valid 'fr' line", kind="datagram")
         return ParseResult(None, (*issues, _issue(missing, "")))
-    return ParseResult(Frame(**out), tuple(issues))
+    return ParseResult(_new_frame(out), tuple(issues))
 
 
 def _issue(error: ProtocolError, text: str) -> Issue:
