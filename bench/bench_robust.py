@@ -67,7 +67,7 @@ def source_items(
     out = [
         Item(frame_to_input(it.frame), it.truth)
         for it in src
-        if it.truth is not None  # noqa: SIM118 (generator)
+        if it.truth is not None
     ]
     return out, float(src.rate)
 

@@ -96,14 +96,15 @@ class LengthModel:
     def learn(self, measured: FloatArray, params: Params, rate_hz: float) -> None:
         """Running mean/variance update with the lengths of this frame (NaN: not measured).
 
-        Samples beyond the tolerance are outliers (a wrong marker or a stretch): they are left out.
+        Deviations are clipped to the tolerance (winsorized): one wrong marker moves the mean
+        little, while a lasting change of the body (a shrug, a bent back: skin markers are not
+        joint centres) is followed within about ``learn_window_s``.
         """
         ok = np.isfinite(measured)
         if not ok.any():
             return
         tol = self.sigma(params) * np.sqrt(2.0 * params.pair_cap)
-        dev = np.where(ok, measured - self.mean, 0.0)
-        ok &= np.abs(dev) <= tol
+        dev = np.clip(np.where(ok, measured - self.mean, 0.0), -tol, tol)
         alpha = np.maximum(1.0 / (self.count + 1.0), params.learn_alpha(rate_hz))
         a = np.where(ok, alpha, 0.0)
         self.mean += a * dev

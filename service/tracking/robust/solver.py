@@ -24,7 +24,8 @@ from service.tracking.robust.torso import best_torso, chirality_cost
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-MAX_BRANCH_DEPTH = 4
+MAX_BRANCH_DEPTH = 2
+GREEDY_ROUNDS = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,16 +180,18 @@ def _first_duplicate(markers: IntArray) -> tuple[int, int] | None:
 def solve_exclusive(
     topo: Topology, prob: Problem, chir_weight: float, cap: float, depth: int = MAX_BRANCH_DEPTH
 ) -> tuple[IntArray, float]:
-    """The best labeling in which no marker holds two joints: (J,) slots and its cost."""
+    """The best labeling in which no marker holds two joints: (J,) slots and its cost.
+
+    Exact by branching up to ``depth`` duplicates deep, then greedy (every duplicated marker
+    stays with the joint whose unary likes it most, for at most ``GREEDY_ROUNDS`` re-solves,
+    then the remaining duplicates are dropped to "not seen").
+    """
     slots, cost = _solve(topo, prob, chir_weight, cap)
     dup = _first_duplicate(assigned_markers(prob, slots))
     if dup is None:
         return slots, cost
     if depth == 0:
-        # Greedy fallback: the joint that likes the marker less lets it go.
-        a, b = dup
-        loser = a if prob.unary[a, slots[a]] > prob.unary[b, slots[b]] else b
-        return solve_exclusive(topo, _forbid(prob, loser, int(slots[loser])), chir_weight, cap, 0)
+        return _greedy(topo, prob, slots, chir_weight, cap)
     best: tuple[IntArray, float] | None = None
     for j in dup:
         cand = solve_exclusive(topo, _forbid(prob, j, int(slots[j])), chir_weight, cap, depth - 1)
@@ -196,6 +199,38 @@ def solve_exclusive(
             best = cand
     assert best is not None
     return best
+
+
+def _greedy(
+    topo: Topology, prob: Problem, slots: IntArray, chir_weight: float, cap: float
+) -> tuple[IntArray, float]:
+    cost = np.inf
+    for _ in range(GREEDY_ROUNDS):
+        markers = assigned_markers(prob, slots)
+        unary = prob.unary.copy()
+        rows = np.arange(slots.shape[0])
+        mine = prob.unary[rows, slots]
+        clash = False
+        for m in np.unique(markers[markers >= 0]).tolist():
+            holders = np.flatnonzero(markers == m)
+            if holders.shape[0] > 1:
+                clash = True
+                keep = holders[np.argmin(mine[holders])]
+                for j in holders.tolist():
+                    if j != keep:
+                        unary[j, slots[j]] = np.inf
+        if not clash:
+            return slots, cost
+        prob = replace(prob, unary=unary)
+        slots, cost = _solve(topo, prob, chir_weight, cap)
+    markers = assigned_markers(prob, slots)
+    slots = slots.copy()
+    seen: set[int] = set()
+    for j, m in enumerate(markers.tolist()):
+        if m >= 0 and m in seen:
+            slots[j] = 0
+        seen.add(m)
+    return slots, cost
 
 
 def _forbid(prob: Problem, joint: int, slot: int) -> Problem:
@@ -211,10 +246,20 @@ def forbid_marker(prob: Problem, marker: int) -> Problem:
 
 
 def solve_subjects(
-    topo: Topology, problems: list[Problem], chir_weight: float, cap: float
+    topo: Topology,
+    problems: list[Problem],
+    chir_weight: float,
+    cap: float,
+    depth: list[int] | None = None,
 ) -> list[IntArray]:
-    """Slots per subject with every marker held by at most one joint of one subject."""
-    sols = [solve_exclusive(topo, p, chir_weight, cap) for p in problems]
+    """Slots per subject with every marker held by at most one joint of one subject.
+
+    depth : branching depth per subject (:func:`solve_exclusive`); default exact-ish for all
+    """
+    depth = depth or [MAX_BRANCH_DEPTH] * len(problems)
+    sols = [
+        solve_exclusive(topo, p, chir_weight, cap, d) for p, d in zip(problems, depth, strict=True)
+    ]
     probs = list(problems)
     for _ in range(4 * len(problems)):
         owner: dict[int, int] = {}
@@ -233,8 +278,8 @@ def solve_subjects(
             break
         s1, s2, m = conflict
         p1, p2 = forbid_marker(probs[s1], m), forbid_marker(probs[s2], m)
-        a1 = solve_exclusive(topo, p1, chir_weight, cap)
-        a2 = solve_exclusive(topo, p2, chir_weight, cap)
+        a1 = solve_exclusive(topo, p1, chir_weight, cap, depth[s1])
+        a2 = solve_exclusive(topo, p2, chir_weight, cap, depth[s2])
         # Keep the cheaper total: s1 without m (s2 keeps it) or s2 without m.
         if a1[1] + sols[s2][1] <= sols[s1][1] + a2[1]:
             probs[s1], sols[s1] = p1, a1

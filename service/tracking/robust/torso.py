@@ -4,9 +4,9 @@ The limbs hang off the torso joints as independent subtrees (``chains``), but th
 constrain each other: every two of them have a learned distance (shoulder width, pelvis width,
 trunk height, diagonals) and each left/right twin must appear in the right order along the
 head's right axis (a *chirality* term, soft, so a turned head does not break it). With at most
-four torso joints and ``K1`` slots each, the exact minimum is a plain enumeration of ``K1**4``
-combinations, which is cheap in compiled code; combinations where two torso joints share a
-marker are skipped.
+four torso joints and ``K1`` slots each, the exact minimum is a branch and bound over the
+``K1**4`` combinations (slots sorted by cost; pair costs are >= 0, so partial sums bound);
+combinations where two torso joints share a marker cost +inf.
 """
 
 from __future__ import annotations
@@ -129,24 +129,70 @@ def best_torso(
                     h[t, a] += direction_cost(cpos[j, a], cpos[0, 0], bone_dir[j], dir_weight)
     m, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
                                 chir_left, chir_right, axis, chir_weight, cap)  # fmt: skip
-    best = np.zeros(nt, np.int64)
+    return _enumerate(h, m, la, lb, nt, k1)
+
+
+@numba.njit(cache=True)
+def _enumerate(
+    h: FloatArray, m: FloatArray, la: IntArray, lb: IntArray, nt: int, k1: int
+) -> tuple[IntArray, float]:
+    """Branch and bound over up to four torso joints (slots sorted by cost, cross costs >= 0).
+
+    h (T, K1) per-slot costs; m (P, K1, K1) pair costs between the torso joints la[p], lb[p].
+    """
+    x = np.zeros((4, 4, k1, k1))
+    for p in range(la.shape[0]):
+        x[la[p], lb[p]] = m[p]
+    hv = np.zeros((4, k1))
+    sv = np.zeros((4, k1), np.int64)
+    nv = np.ones(4, np.int64)
+    mn = np.zeros(5)
+    for t in range(nt):
+        order = np.argsort(h[t])
+        c = 0
+        for a in order:
+            if np.isfinite(h[t, a]):
+                hv[t, c] = h[t, a]
+                sv[t, c] = a
+                c += 1
+        nv[t] = c
+        if c == 0:
+            return np.zeros(nt, np.int64), np.inf
+    for t in range(3, -1, -1):
+        mn[t] = mn[t + 1] + hv[t, 0]
+    best = np.zeros(4, np.int64)
     best_cost = np.inf
-    cur = np.zeros(nt, np.int64)
-    total = 1
-    for _ in range(nt):
-        total *= k1
-    for code in range(total):
-        r = code
-        s = 0.0
-        for t in range(nt):
-            cur[t] = r % k1
-            r //= k1
-            s += h[t, cur[t]]
-        if not s < best_cost:
-            continue
-        for p in range(pair_a.shape[0]):
-            s += m[p, cur[la[p]], cur[lb[p]]]
-        if s < best_cost:
-            best_cost = s
-            best[:] = cur
+    for r0 in range(nv[0]):
+        a0 = sv[0, r0]
+        c0 = hv[0, r0]
+        if c0 + mn[1] >= best_cost:
+            break
+        for r1 in range(nv[1]):
+            a1 = sv[1, r1]
+            if c0 + hv[1, r1] + mn[2] >= best_cost:
+                break
+            c1 = c0 + hv[1, r1] + x[0, 1, a0, a1]
+            if c1 + mn[2] >= best_cost:
+                continue
+            for r2 in range(nv[2]):
+                a2 = sv[2, r2]
+                if c1 + hv[2, r2] + mn[3] >= best_cost:
+                    break
+                c2 = c1 + hv[2, r2] + x[0, 2, a0, a2] + x[1, 2, a1, a2]
+                if c2 + mn[3] >= best_cost:
+                    continue
+                for r3 in range(nv[3]):
+                    a3 = sv[3, r3]
+                    if c2 + hv[3, r3] >= best_cost:
+                        break
+                    c3 = c2 + hv[3, r3] + x[0, 3, a0, a3] + x[1, 3, a1, a3] + x[2, 3, a2, a3]
+                    if c3 < best_cost:
+                        best_cost = c3
+                        best[0] = a0
+                        best[1] = a1
+                        best[2] = a2
+                        best[3] = a3
+    out = np.zeros(nt, np.int64)
+    for t in range(nt):
+        out[t] = best[t]
     return best, best_cost

@@ -33,6 +33,7 @@ from service.tracking.robust.candidates import select_candidates
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
 from service.tracking.robust.solver import (
+    MAX_BRANCH_DEPTH,
     Problem,
     assigned_markers,
     labeling_cost,
@@ -54,7 +55,8 @@ IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 KEEP_BONES_ITERATIONS = 2
-COMMIT_SEEN_FRACTION = 0.75  # an initial labeling must see this share of the joints
+COMMIT_SEEN_FRACTION = 2.0 / 3.0  # an initial labeling must see this share of the joints
+COMMIT_TORSO_MISSING = 1  # ... and all torso joints but this many
 
 
 @dataclass(slots=True)
@@ -167,7 +169,8 @@ class RobustTracker:
                 pred, sig = prob.cpos[:, 0, :].copy(), prob.csig[:, 0].copy()
             problems.append(prob)
             active.append((subj, pos, rot, pred, sig))
-        slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap)
+        depth = [MAX_BRANCH_DEPTH if a[0].committed else 0 for a in active]
+        slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap, depth)
         owned = np.full(markers.shape[0], -1, np.int64)
         labels = []
         for s, (prob, sl) in enumerate(zip(problems, slots, strict=True)):
@@ -363,7 +366,7 @@ class RobustTracker:
         reinit = 0
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         fprob = self._free_problem(subj, markers, available, head_pos, head_rot)
-        fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap)
+        fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
         fidx = assigned_markers(fprob, fslots)
         fidx[0] = -1
         diff = (midx >= 0) & (fidx >= 0) & (midx != fidx)
@@ -379,7 +382,10 @@ class RobustTracker:
             cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
             cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
             joints = tuple(np.flatnonzero(diff).tolist())
-            if cost_h < cost_t - p.reid_margin:
+            # Only a relabeling of the joints tracking sees: the state-free solve can't tell a
+            # ghost from a returning marker, so it neither adds nor drops joints.
+            same_joints = bool(np.array_equal(hyb >= 0, midx >= 0))
+            if same_joints and cost_h < cost_t - p.reid_margin:
                 subj.reid_count = subj.reid_count + 1 if joints == subj.reid_joints else 1
                 subj.reid_joints = joints
                 if subj.reid_count >= p.commit_frames:
@@ -482,7 +488,7 @@ class RobustTracker:
         par = np.maximum(self.topo.parents, 0)
         lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
         lengths[0] = np.nan
-        torso_seen = bool(np.all(seen[self.topo.torso]))
+        torso_seen = int(np.sum(~seen[self.topo.torso])) <= COMMIT_TORSO_MISSING
         lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
         hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
         ok_len = np.all(~np.isfinite(lengths) | ((lengths >= lo) & (lengths <= hi)))
