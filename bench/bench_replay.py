@@ -5,7 +5,8 @@
 Pacing is measured at the receiver, in a separate process (so it does not share the sender's
 GIL): achieved rate, long-run drift (last arrival vs. the ideal timeline) and inter-datagram
 jitter |gap - period| as a fraction of the frame period. ``late p99`` is the sender's own
-report (wake-up after deadline).
+report (wake-up after deadline). ``--realtime`` rows run sender and receiver with SCHED_FIFO
+(as ``somtrack replay --realtime``); they show what the pacer does when the OS lets it run.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
+from replay.commands import raise_priority
 from replay.server import ReplayServer
 from replay.sources import open_source
 from replay.synth import generate
@@ -26,7 +28,9 @@ from replay.synth import generate
 SECONDS = 4.0
 
 
-def _receive(sock: socket.socket, conn: Connection, count: int) -> None:
+def _receive(sock: socket.socket, conn: Connection, count: int, realtime: bool) -> None:
+    if realtime:
+        raise_priority()
     sock.settimeout(10)
     stamps = []
     try:
@@ -45,17 +49,28 @@ async def _pace(rate: float, port: int) -> dict[str, float]:
     return srv.stats
 
 
-def pacing(rate: float) -> tuple[float, ...]:
+def _sender(rate: float, port: int, conn: Connection, realtime: bool) -> None:
+    if realtime:
+        raise_priority()
+    conn.send(asyncio.run(_pace(rate, port)))
+
+
+def pacing(rate: float, realtime: bool) -> tuple[float, ...]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     sock.bind(("127.0.0.1", 0))
     count = round(SECONDS * rate)
     parent, child = mp.Pipe()
-    proc = mp.get_context("fork").Process(target=_receive, args=(sock, child, count))
+    ctx = mp.get_context("fork")
+    proc = ctx.Process(target=_receive, args=(sock, child, count, realtime))
     proc.start()
-    stats = asyncio.run(_pace(rate, sock.getsockname()[1]))
+    s_parent, s_child = mp.Pipe()
+    sender = ctx.Process(target=_sender, args=(rate, sock.getsockname()[1], s_child, realtime))
+    sender.start()
+    stats = s_parent.recv()
     stamps = np.asarray(parent.recv())
     proc.join()
+    sender.join()
     sock.close()
     period = 1.0 / rate
     gaps = np.diff(stamps)
@@ -87,16 +102,18 @@ def main() -> None:
     print(
         f"## replay: pacing ({SECONDS:g} s of synth:walk per rate, receiver in another process)\n"
     )
-    cols = ["rate Hz", "datagrams", "achieved Hz", "drift ms"]
+    cols = ["rate Hz", "scheduling", "datagrams", "achieved Hz", "drift ms"]
     cols += ["jitter p50", "jitter p99", "jitter max", "sender late p99 ms"]
     print("| " + " | ".join(cols) + " |")
-    print("|---|---|---|---|---|---|---|---|")
-    for rate in (50.0, 120.0, 300.0):
-        r = pacing(rate)
-        print(
-            f"| {r[0]:g} | {r[1]} | {r[2]:.3f} | {r[3]:+.2f} | {r[4]:.3f} | {r[5]:.3f} | "
-            f"{r[6]:.3f} | {r[7]:.3f} |"
-        )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for realtime in (False, True):
+        for rate in (50.0, 120.0, 300.0):
+            r = pacing(rate, realtime)
+            mode = "--realtime" if realtime else "default"
+            print(
+                f"| {r[0]:g} | {mode} | {r[1]} | {r[2]:.3f} | {r[3]:+.2f} | {r[4]:.3f} | "
+                f"{r[5]:.3f} | {r[6]:.3f} | {r[7]:.3f} |"
+            )
     print("\njitter = |inter-datagram gap - period| / period.\n")
     print("## replay: synthetic generation (60 s at 300 Hz)\n")
     print("| scenario | arrays frames/s | datagrams frames/s |")

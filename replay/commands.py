@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import os
 import signal
 import sys
 from typing import Any
@@ -117,6 +118,12 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--ttl", type=int, default=1, metavar="N", help="multicast TTL (default 1)")
     p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run with real-time scheduling (SCHED_FIFO; needs root or CAP_SYS_NICE), for "
+        "sub-0.1 ms pacing on a busy machine",
+    )
+    p.add_argument(
         "--autostart",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -196,6 +203,24 @@ def list_scenarios() -> str:
     return "\n".join(f"synth:{name:<{width}}  {text}" for name, text in SCENARIOS.items())
 
 
+def raise_priority() -> str:
+    """Put this process on real-time scheduling (SCHED_FIFO 10), else nice -10.
+
+    Returns what was done, for the start-up line. The pacer's short spin yields to the event
+    loop but never blocks, so at 300 Hz it takes about a third of one core at this priority.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "real-time scheduling (SCHED_FIFO 10)"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10 (no permission for SCHED_FIFO)"
+    except OSError:
+        return "normal priority (no permission to raise it)"
+
+
 def run_replay(args: argparse.Namespace) -> int:
     """``somtrack replay``: run the emulator until the source ends, --duration, or Ctrl-C."""
     if args.list:
@@ -215,6 +240,8 @@ def run_replay(args: argparse.Namespace) -> int:
     except FaultSpecError as exc:
         raise UsageError(str(exc)) from None
     source = _open(args, loop=args.loop)
+    if args.realtime:
+        print(f"somtrack replay: {raise_priority()}", flush=True)
     if args.truth and not source.has_truth:
         raise UsageError(f"{args.source} has no ground truth (no .truth.jsonl beside it)")
     return asyncio.run(_replay(args, source, target, faults))
