@@ -135,3 +135,50 @@ def test_label_real_capture_excerpt(
     metrics = json.loads(capsys.readouterr().out)
     assert metrics["frames"] == 60
     assert metrics["ghost_appearances"] > 0  # the capture's distractor markers are scored
+
+
+# -- service.evaluation (pure) ----------------------------------------------------------------
+def test_label_score_metrics_by_hand() -> None:
+    from service.evaluation import LabelScore
+
+    score = LabelScore(("head", "a", "b"))
+    truth = {1: "a", 2: "b"}
+    assert score.add({1: ("s", "a"), 2: ("s", "b")}, truth, ghosts=[9])  # all right
+    assert not score.add({1: ("s", "b"), 2: ("s", "a")}, truth, ghosts=[9])  # swapped
+    assert not score.add({1: ("s", "a"), 2: ("s", "b"), 9: ("s", "a")}, truth, ghosts=[9])
+    assert not score.add({1: ("s", "a")}, {**truth, 3: "tip"}, ghosts=[])  # b unlabeled
+    s = score.summary()
+    assert s.frames == 4
+    assert s.labels_correct == pytest.approx(5 / 8)
+    assert s.frames_fully_correct == 0.25
+    assert s.first_fully_correct == 0
+    # ghosts: 9 three times (labeled once) + marker 3 of a joint the skeleton lacks
+    assert s.ghost_appearances == 4
+    assert s.ghosts_labeled == pytest.approx(1 / 4)
+    assert s.longest_wrong_streak == {"a": 2, "b": 1}
+
+
+def test_label_score_checks_subjects_when_there_are_several() -> None:
+    from service.evaluation import LabelScore
+
+    score = LabelScore(("head", "a"))
+    truth, owners = {1: "a", 2: "a"}, {1: "body-1", 2: "body-2"}
+    score.add({1: ("body-1", "a"), 2: ("body-2", "a")}, truth, subjects=owners)
+    score.add({1: ("body-2", "a"), 2: ("body-1", "a")}, truth, subjects=owners)
+    s = score.summary()
+    assert s.labels_correct == 0.5
+    assert s.frames_fully_correct == 0.5
+    assert "| marker labels correct | 50.0 % |" in s.table()
+
+
+def test_label_then_eval_two_people(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec, truth = _record("synth:two-people", tmp_path, 1.0, seed=5)
+    out = tmp_path / "out.jsonl"
+    assert main(["label", str(rec), "--tracker", "paper", "--out", str(out)]) == 0
+    frames = _lines(out)
+    assert {s["id"] for s in frames[-1]["subjects"]} == {"body-0", "body-1"}  # type: ignore[union-attr,index]
+    capsys.readouterr()
+    assert main(["eval", str(out), str(truth), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["frames"] == 60
+    assert metrics["labels_correct"] > 0.9
