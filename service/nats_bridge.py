@@ -153,12 +153,18 @@ class NatsSink:
         self._nc: Client | None = None
         self._task: asyncio.Task[None] | None = None
         self._hello: bytes | None = None
+        self._up = asyncio.Event()
+        self._closing = False
         if skeleton is not None:
             self._hello = json.dumps(hello_message(skeleton)).encode()
 
     @property
     def connected(self) -> bool:
         return self._nc is not None and self._nc.is_connected
+
+    async def wait_connected(self) -> None:
+        """Return once connected (at once when already connected)."""
+        await self._up.wait()
 
     async def start(self) -> None:
         self._task = asyncio.create_task(self._run(), name="nats-sink")
@@ -173,6 +179,7 @@ class NatsSink:
         self._wake.set()
 
     async def close(self) -> None:
+        self._closing = True
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -193,6 +200,7 @@ class NatsSink:
             on_reconnect=self._on_reconnect,
         )
         self.metrics.connected.set(1)
+        self._up.set()
         log.info("nats: connected to %s, publishing to %s.*.frames", self.url, self.prefix)
         if self._hello is not None:
             await self._nc.subscribe(hello_subject(self.prefix), cb=self._answer_hello)
@@ -228,6 +236,9 @@ class NatsSink:
             await msg.respond(self._hello)
 
     async def _on_disconnect(self) -> None:
+        self._up.clear()
+        if self._closing:
+            return
         self.metrics.disconnects.inc()
         self.metrics.connected.set(0)
         self._queue.clear()
@@ -236,5 +247,6 @@ class NatsSink:
     async def _on_reconnect(self) -> None:
         self.metrics.reconnects.inc()
         self.metrics.connected.set(1)
+        self._up.set()
         log.info("nats: reconnected to %s", self.url)
         await self._announce()
