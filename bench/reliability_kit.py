@@ -435,9 +435,12 @@ def scored(
 
 
 def recovery_frames(acc: dict[int, float], faulty: set[int], *, good: float = 0.95) -> list[int]:
-    """For each fault (a run of consecutive faulty frame numbers), how many frames after the
-    run's last frame the labels needed until every scored frame up to the next fault is
-    ``good`` (0: the first frame after the fault was right already).
+    """For each fault (a run of consecutive faulty frame numbers), how many published frames
+    after it had wrong labels before they were right again: the index of the first scored frame
+    from which two scored frames in a row are ``good`` (0: the first frame published after the
+    fault was right). Frames the tracker skipped (latest wins) are not counted: they were never
+    labeled. When the labels are not right again before the next fault, every scored frame up to
+    it counts.
 
     ``acc``: frame number -> label accuracy (:func:`scored`).
     """
@@ -450,14 +453,16 @@ def recovery_frames(acc: dict[int, float], faulty: set[int], *, good: float = 0.
         else:
             runs.append(f)
     starts = sorted(faulty)
-    last = max(acc)
+    frames = sorted(acc)
     out = []
     for end in runs:
-        if end >= last:
+        nxt = next((s for s in starts if s > end), frames[-1] + 1)
+        window = [f for f in frames if end < f < nxt]
+        if not window:
             continue
-        nxt = next((s for s in starts if s > end), last + 1)
-        bad = [f for f in acc if end < f < nxt and acc[f] < good]
-        out.append((max(bad) - end) if bad else 0)
+        ok = [a >= good for a in (acc[f] for f in window)]
+        first = next((i for i in range(len(ok)) if ok[i] and (i + 1 == len(ok) or ok[i + 1])), None)
+        out.append(len(window) if first is None else first)
     return out
 
 
@@ -600,3 +605,55 @@ async def settle(base_url: str, datagrams: int, *, within: float = 10.0) -> Coun
         await asyncio.sleep(0.1)
         counts = await scrape(base_url)
     return counts
+
+
+def track_offline(
+    items: Sequence[ReplayItem],
+    faults: str | None,
+    *,
+    seed: int = 0,
+    kind: str | None = None,
+    clean_head: int = 30,
+    clean_tail: int = 30,
+) -> tuple[dict[int, float], set[int]]:
+    """The service's data path without sockets or threads, frame by frame: the injector's
+    datagrams in wire order -> ``protocol.Receiver`` -> ``frame_to_input`` -> the tracker ->
+    ``frame_message``. Deterministic (no latest-wins skipping), so label recovery after each
+    fault is a property of the tracker, not of the machine's load.
+
+    Returns (frame -> label accuracy of the clean frames, the faulty frame numbers).
+    """
+    from protocol import FrameReceived
+    from service.messages import frame_message, frame_to_input
+    from service.tracking.factory import default_kind, make_tracker
+    from service.tracking.skeleton import load_skeleton
+
+    skeleton = load_skeleton("paper-19")
+    tracker = make_tracker(kind or default_kind(), skeleton)
+    injector, rx = FaultInjector(parse_faults(faults), seed=seed), Receiver()
+    messages: list[dict[str, Any]] = []
+    faulty: set[int] = set()
+    truth: dict[int, TruthFrame] = {}
+    n, resets = len(items), 0
+    for k, item in enumerate(items):
+        if item.truth is not None:
+            truth[item.frame.frame] = item.truth
+        sends = (
+            injector.plan(item.datagram, item.timestamp)
+            if clean_head <= k < n - clean_tail
+            else [Send(item.datagram)]
+        )
+        if [s.data for s in sends if not s.foreign] != [item.datagram]:
+            faulty.add(item.frame.frame)
+        for s in sends:
+            for event in rx.feed(s.data):
+                if isinstance(event, FrameReceived):
+                    if rx.stats.resets != resets:  # as the pipeline: a counter reset resets
+                        resets = rx.stats.resets
+                        tracker.reset()
+                    inputs = frame_to_input(event.frame)
+                    result = tracker.update(inputs)
+                    messages.append(
+                        frame_message(inputs, result, skeleton, received=0.0, latency_ms=0.0)
+                    )
+    return scored(messages, truth, faulty), faulty

@@ -33,7 +33,25 @@ async def _running(**overrides: Any) -> AsyncIterator[Service]:
         yield service
 
 
+@pytest.fixture(scope="session")
+def _warm_tracker() -> None:
+    """Run the default tracker over a few frames once, so its JIT-compiled parts (numba) are
+    built before a test measures anything: the first frame otherwise takes seconds."""
+    warm_up()
+
+
+def warm_up() -> None:
+    from bench.reliability_kit import synth_items
+    from service.messages import frame_to_input
+    from service.tracking.factory import default_kind, make_tracker
+    from service.tracking.skeleton import load_skeleton
+
+    tracker = make_tracker(default_kind(), load_skeleton("paper-19"))
+    for item in synth_items("walk", rate=60.0, seed=0, count=20):
+        tracker.update(frame_to_input(item.frame))
+
+
 @pytest.fixture
-def live_service() -> ServiceFactory:
+def live_service(_warm_tracker: None) -> ServiceFactory:
     """``async with live_service(**settings) as svc:`` — the real service (default tracker)."""
     return _running

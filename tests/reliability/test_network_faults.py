@@ -2,8 +2,8 @@
 
 Every datagram the sender puts on the wire also goes, in wire order, through a shadow
 ``protocol.Receiver``; the service's /metrics must equal the shadow's counters exactly, and for
-the clean fault kinds also what the injector's summary says it injected. Labels (vs the
-synthetic ground truth) must be right again within 3 frames after each fault.
+the clean fault kinds also what the injector's summary says it injected. Label recovery after
+each fault is checked deterministically in ``test_label_recovery``.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from bench.reliability_kit import (
     expected_from_faults,
     health,
     mismatches,
-    recovery_frames,
     scored,
     send_with_faults,
     settle,
@@ -62,13 +61,8 @@ async def test_clean_faults_counted_exactly_and_labels_recover(live_service) -> 
     assert got == want
     assert counts.dropped.get("tracker_error", 0) == 0
     assert doc["status"] == "ok"
-    # the one client got every published frame or a counted skip, and labels recover within
-    # 3 frames of each fault
+    # the one client got every published frame or a counted skip
     assert len(client.frames) + counts.ws_dropped.get("slow_client", 0) == counts.published
-    acc = scored(client.messages, log.truth, log.faulty)
-    recovery = recovery_frames(acc, log.faulty)
-    assert len(recovery) > 20
-    assert max(recovery) <= 3, sorted(recovery)[-10:]
 
 
 async def test_truncated_and_corrupted_datagrams_all_accounted(live_service) -> None:
@@ -82,6 +76,65 @@ async def test_truncated_and_corrupted_datagrams_all_accounted(live_service) -> 
     assert buckets + counts.accepted == counts.received == log.sent + log.foreign
     assert counts.invalid_total >= log.stats["junk"]
     assert d.get("tracker_error", 0) == 0
-    acc = scored(client.messages, log.truth, log.faulty)
-    recovery = recovery_frames(acc, log.faulty)
-    assert max(recovery) <= 3, sorted(recovery)[-10:]
+    assert len(client.frames) + counts.ws_dropped.get("slow_client", 0) == counts.published
+
+
+async def _stop_and_resume(live_service, seed: int):
+    """120 frames, the source stops for 1 s (1.05 s of silence), then 120 more frames with the
+    counter jumped on as after a controller pause; /healthz before, during and after."""
+    items = synth_items("walk", rate=RATE, seed=seed, count=360)
+    docs = []
+    async with live_service() as svc:
+        client = await Collector(svc.web.ws_url).start()
+        await send_with_faults(items[:120], svc.udp_address, None, rate=RATE, clean_tail=0)
+        docs.append(await health(svc.web.url))
+        await asyncio.sleep(1.05)
+        docs.append(await health(svc.web.url))
+        before = len(client.frames)
+        log = await send_with_faults(items[240:], svc.udp_address, None, rate=RATE, clean_head=0)
+        counts = await settle(svc.web.url, 240)
+        docs.append(await health(svc.web.url))
+        await client.stop()
+    return items, log, counts, client, docs, before
+
+
+async def test_stopped_source_reported_within_1s_and_tracking_resumes(live_service) -> None:
+    items, _, counts, client, docs, before = await _stop_and_resume(live_service, seed=7)
+    running, stopped, resumed = docs
+    assert running["status"] == "ok"
+    assert running["source"]["alive"] is True
+    # the source stopped: /healthz says so once the last datagram is older than 1 s
+    assert stopped["status"] == "no_source"
+    assert stopped["source"]["alive"] is False
+    assert stopped["source"]["last_frame"] == items[119].frame.frame
+    # ... and it came back
+    assert resumed["status"] == "ok"
+    assert resumed["source"]["last_frame"] == items[-1].frame.frame
+    assert counts.dropped.get("missed", 0) == 120  # frames 121..240 were never sent
+    assert counts.received == 240
+    assert len(client.frames) > before
+    assert all(s == "tracking" for s in resumed["tracker"]["subjects"].values())
+
+
+async def test_rate_jumps_counted_and_bounded(live_service) -> None:
+    """60 Hz, then 10x for a second, then back: nothing lost uncounted, labels fine after."""
+    items = synth_items("walk", rate=60.0, seed=8, count=60 + 600 + 120)
+    async with live_service() as svc:
+        client = await Collector(svc.web.ws_url).start()
+        sent = 0
+        for part, rate in ((items[:60], 60.0), (items[60:660], 600.0), (items[660:], 60.0)):
+            log = await send_with_faults(part, svc.udp_address, None, rate=rate)
+            sent += log.sent
+        counts = await settle(svc.web.url, sent)
+        await client.stop()
+    assert counts.received == sent == len(items)
+    assert counts.accepted == sent
+    assert counts.dropped.get("missed", 0) == 0
+    # the tracker kept up or skipped (counted stale); the client got every published frame
+    assert counts.published + counts.dropped.get("stale", 0) == sent
+    assert len(client.frames) + counts.ws_dropped.get("slow_client", 0) == counts.published
+    truth = {i.frame.frame: i.truth for i in items if i.truth is not None}
+    acc = scored(client.messages, truth, set())
+    tail = [acc[f] for f in acc if f > items[670].frame.frame]
+    assert tail
+    assert min(tail) >= 0.95
