@@ -90,30 +90,30 @@ _LAYOUT_3D = (2, 3)
 _LAYOUT_6D = (2, 6, 9)
 
 
-def _fixed_items(rest: str, layout: tuple[int, ...]) -> tuple[int, list[str] | None]:
-    """``(count, tokens)`` when ``rest`` is a count and exactly that many items laid out as
-    ``layout``, else ``(count or -1, None)``.
+def _fixed_items(rest: str, layout: tuple[int, ...]) -> list[str] | None:
+    """The tokens of ``rest`` when it is a count and exactly that many items laid out as
+    ``layout`` (values per block), else ``None``. ``tokens[0]`` is the count, item k starts
+    at ``1 + k * width``; brackets are tokens of their own.
 
-    The brackets become tokens of their own, so one C-level ``split`` tokenises the line and a
-    few slice comparisons prove the layout: each block holds exactly its values, whatever the
-    spacing between items. Faster than a regex over the line by about half.
+    One C-level ``split`` tokenises the line and a few slice comparisons prove the layout:
+    each block holds exactly its values, whatever the spacing between items. That is about
+    twice as fast as a regex over the line.
     """
-    i = rest.find("[")
-    try:
-        n = int(rest[:i])
-    except ValueError:
-        return -1, None
-    toks = rest[i:].replace("[", " [ ").replace("]", " ] ").split()
+    toks = rest.replace("[", " [ ").replace("]", " ] ").split()
     width = sum(layout) + 2 * len(layout)
-    if not 0 < n <= MAX_COUNT or len(toks) != width * n:
-        return n, None
+    try:
+        n = int(toks[0])
+    except (ValueError, IndexError):
+        return None
+    if not 0 < n <= MAX_COUNT or len(toks) != 1 + width * n:
+        return None
     opening, closing = ["["] * n, ["]"] * n
-    pos = 0
+    pos = 1
     for k in layout:
         if toks[pos::width] != opening or toks[pos + k + 1 :: width] != closing:
-            return n, None
+            return None
         pos += k + 2
-    return n, toks
+    return toks
 
 
 def _slot_setters(cls: type, *names: str) -> list[Callable[[object, object], None]]:
@@ -274,13 +274,12 @@ def _read_6dcal(rest: str, out: Fields) -> None:
 def _read_6d(rest: str, out: Fields) -> None:
     # Fast path for the canonical layout (see _fixed_items); anything else, including every
     # error, takes the general block-by-block path.
-    n, toks = _fixed_items(rest, _LAYOUT_6D)
+    toks = _fixed_items(rest, _LAYOUT_6D)
     if toks:
-        ids = list(map(int, toks[1::23]))
+        ids = list(map(int, toks[2::23]))
         if min(ids) >= 0 and max(ids) <= MAX_COUNT:
             out["bodies"] = tuple(
-                _body_from_tokens(ident, toks, k)
-                for ident, k in zip(ids, range(0, 23 * n, 23), strict=True)
+                map(_body_from_tokens, ids, repeat(toks), range(1, len(toks), 23))
             )
             return
     _read_6d_blocks(rest, out)
@@ -564,12 +563,12 @@ def _read_6di(rest: str, out: Fields) -> None:
 def _read_3d(rest: str, out: Fields) -> None:
     # Fast path for the canonical layout (see _fixed_items): numbers converted column by
     # column and Markers built by C-level loops; anything else takes the general path.
-    _n, toks = _fixed_items(rest, _LAYOUT_3D)
+    toks = _fixed_items(rest, _LAYOUT_3D)
     if toks:
         positions = zip(
-            map(float, toks[5::9]), map(float, toks[6::9]), map(float, toks[7::9]), strict=True
+            map(float, toks[6::9]), map(float, toks[7::9]), map(float, toks[8::9]), strict=True
         )
-        out["markers"] = _new_markers(list(map(int, toks[1::9])), map(float, toks[2::9]), positions)
+        out["markers"] = _new_markers(list(map(int, toks[2::9])), map(float, toks[3::9]), positions)
         return
     _read_3d_blocks(rest, out)
 
@@ -688,12 +687,12 @@ def _decode(data: bytes) -> list[str]:
         ) from None
     if not text or text.isspace():
         raise EmptyDatagramError("empty datagram", kind="datagram")
-    lines = text.split("\n")
-    if "\r" in text:
-        # CR LF is one line end (the common case: strip the CR); a lone CR is one too.
-        lines = [line[:-1] if line.endswith("\r") else line for line in lines]
-        if any("\r" in line for line in lines):
-            lines = [part for line in lines for part in line.split("\r")]
+    if "\r" not in text:
+        return text.split("\n")
+    lines = text.split("\r\n")
+    # CR LF is one line end (the common case); a lone CR or LF is one too.
+    if len(lines) - 1 != text.count("\n") or len(lines) - 1 != text.count("\r"):
+        lines = [part for line in lines for part in line.replace("\r", "\n").split("\n")]
     return lines
 
 
@@ -724,12 +723,13 @@ def _parse(data: bytes, strict: bool) -> tuple[Fields, list[LineError]]:
     order: list[str] = []
     unknown: list[UnknownLine] = []
     issues: list[LineError] = []
+    readers = READERS
     for lineno, line in enumerate(lines, 1):
-        if not line:
-            continue
         keyword, sep, rest = line.partition(" ")
-        reader = READERS.get(keyword) if sep else None
+        reader = readers.get(keyword) if sep else None
         if reader is None:
+            if not line:
+                continue
             unknown.append(UnknownLine(keyword, line))
             order.append("")
             continue
