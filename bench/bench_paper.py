@@ -360,6 +360,10 @@ def bench_speed(tree_ms: list[float]) -> None:
         "Tracking frames of synth:walk (30 s, 18 markers, one subject) after a warm-up; "
         "initialization = one tree fit of the tree benchmark above (paper markers).\n"
     )
+    print(
+        "Wall clock and, in brackets, this thread's CPU time (immune to other processes on a "
+        "shared machine).\n"
+    )
     print("| what | backend | frames | p50 | p99 | frames/s at p50 | headroom over 300 Hz (p99) |")
     print("|---|---|---|---|---|---|---|")
     sk = load_skeleton("paper-19")
@@ -374,16 +378,19 @@ def bench_speed(tree_ms: list[float]) -> None:
         for subject in tracker._subjects.values():
             assert subject.som is not None
             subject.som.backend = backend
-        times = []
+        wall, cpu = [], []
         for f in frames[30:]:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             tracker.update(f)
-            times.append(time.perf_counter() - t0)
-        t = np.array(times) * 1e3
-        p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
+        w, c = np.array(wall) * 1e3, np.array(cpu) * 1e3
+        w50, w99 = np.percentile(w, 50), np.percentile(w, 99)
+        c50, c99 = np.percentile(c, 50), np.percentile(c, 99)
         print(
-            f"| SOM tracking | {backend} | {len(t)} | {p50:.3f} ms | {p99:.3f} ms | "
-            f"{1e3 / p50:.0f} | {(1e3 / 300) / p99:.1f}x |"
+            f"| SOM tracking | {backend} | {len(w)} | {w50:.3f} ({c50:.3f}) ms | "
+            f"{w99:.3f} ({c99:.3f}) ms | {1e3 / w50:.0f} | "
+            f"{(1e3 / 300) / w99:.1f}x ({(1e3 / 300) / c99:.1f}x) |"
         )
     t = np.array(tree_ms)
     p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
