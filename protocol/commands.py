@@ -118,11 +118,24 @@ class MessageDecoder:
         return [decode_message(m) for m in complete]
 
 
+class _Message:
+    """``encode()`` for every command and reply: its ``text`` + NUL (see encode_message)."""
+
+    __slots__ = ()
+
+    @property
+    def text(self) -> str:  # pragma: no cover - every subclass defines its text
+        raise NotImplementedError
+
+    def encode(self) -> bytes:
+        return encode_message(self.text)
+
+
 # --- commands (client → controller) ------------------------------------------------------------
 
 
 @dataclass(frozen=True, slots=True)
-class TrackingCommand:
+class TrackingCommand(_Message):
     """``dtrack2 tracking start`` / ``dtrack2 tracking stop``."""
 
     start: bool
@@ -131,12 +144,9 @@ class TrackingCommand:
     def text(self) -> str:
         return f"dtrack2 tracking {'start' if self.start else 'stop'}"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class GetCommand:
+class GetCommand(_Message):
     """``dtrack2 get <parameter>``, e.g. ``system access``; answered by a ParameterReply."""
 
     parameter: str
@@ -145,12 +155,9 @@ class GetCommand:
     def text(self) -> str:
         return f"dtrack2 get {self.parameter}"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class SetCommand:
+class SetCommand(_Message):
     """``dtrack2 set <category> <name> <value>`` (the SDK's ``setParam``)."""
 
     category: str
@@ -165,48 +172,33 @@ class SetCommand:
     def text(self) -> str:
         return f"dtrack2 set {self.category} {self.name} {self.value}"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class GetMessageCommand:
+class GetMessageCommand(_Message):
     """``dtrack2 getmsg``: fetch the next event message."""
 
     text: str = "dtrack2 getmsg"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class ShutdownCommand:
+class ShutdownCommand(_Message):
     """``dtrack2 system shutdown``."""
 
     text: str = "dtrack2 system shutdown"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class InitCommand:
+class InitCommand(_Message):
     """``dtrack2 init`` (older DTrack2; the reply is not checked by clients)."""
 
     text: str = "dtrack2 init"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class UnknownCommand:
+class UnknownCommand(_Message):
     """Any other ``dtrack2 …`` command (a controller answers it with an error)."""
 
     text: str
-
-    def encode(self) -> bytes:
-        return encode_message(self.text)
 
 
 Command = (
@@ -247,17 +239,14 @@ def parse_command(text: str) -> Command:
 
 
 @dataclass(frozen=True, slots=True)
-class OkReply:
+class OkReply(_Message):
     """``dtrack2 ok``."""
 
     text: str = "dtrack2 ok"
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class ErrorReply:
+class ErrorReply(_Message):
     """``dtrack2 err <code> "<description>"``."""
 
     code: int
@@ -267,12 +256,9 @@ class ErrorReply:
     def text(self) -> str:
         return f'dtrack2 err {self.code} "{self.description}"'
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class ParameterReply:
+class ParameterReply(_Message):
     """``dtrack2 set <parameter> <value>``, the answer to ``get``; ``body`` is what follows
     ``dtrack2 set ``. Use :meth:`value_for` to split it the way the SDK does."""
 
@@ -293,12 +279,9 @@ class ParameterReply:
         end = match_parameter(self.body, parameter)
         return None if end is None else self.body[end:]
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class MessageReply:
+class MessageReply(_Message):
     """``dtrack2 msg <origin> <status> <frame> 0x<id> "<text>"`` (an event message)."""
 
     origin: str
@@ -314,18 +297,12 @@ class MessageReply:
             f' 0x{self.error_id:x} "{self.message}"'
         )
 
-    def encode(self) -> bytes:
-        return encode_message(self.text)
-
 
 @dataclass(frozen=True, slots=True)
-class OtherReply:
+class OtherReply(_Message):
     """Any other reply (e.g. the answer to ``getmsg`` when no messages are left)."""
 
     text: str
-
-    def encode(self) -> bytes:
-        return encode_message(self.text)
 
 
 Reply = OkReply | ErrorReply | ParameterReply | MessageReply | OtherReply
@@ -394,7 +371,7 @@ def match_parameter(text: str, parameter: str) -> int | None:
 
 
 @dataclass(frozen=True, slots=True)
-class DTrack1Command:
+class DTrack1Command(_Message):
     """``dtrack <code> [<arg>]``: 10 0 cameras off, 10 1 cameras on, 10 3 cameras on +
     tracking, 31 start sending, 32 stop sending, 33 n send n frames."""
 
@@ -404,9 +381,6 @@ class DTrack1Command:
     @property
     def text(self) -> str:
         return f"dtrack {self.code}" + ("" if self.argument is None else f" {self.argument}")
-
-    def encode(self) -> bytes:
-        return encode_message(self.text)
 
 
 def parse_dtrack1_command(data: bytes) -> DTrack1Command:

@@ -100,7 +100,27 @@ def datagram_timing(datagram: bytes) -> tuple[int | None, float | None]:
         return frame, None
 
 
-class RecordingWriter:
+class _FileWriter:
+    """Closing and the context-manager protocol shared by the two writers."""
+
+    _file: IO[bytes] | IO[str]
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class RecordingWriter(_FileWriter):
     """Appends datagrams to a ``.dtrack`` file: ``with RecordingWriter(p) as w: w.write(d)``.
 
     Each datagram must start with ``fr ``; one that does not end in a line break (or NUL) gets
@@ -126,20 +146,6 @@ class RecordingWriter:
 
     def flush(self) -> None:
         self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 # --- ground truth ------------------------------------------------------------------------------
@@ -219,7 +225,7 @@ def iter_truth(path: StrPath) -> Iterator[TruthFrame]:
                 yield TruthFrame.from_json(line, number)
 
 
-class TruthWriter:
+class TruthWriter(_FileWriter):
     """Writes a ``.truth.jsonl`` sidecar: ``with TruthWriter(p) as w: w.write(truth)``."""
 
     def __init__(self, path: StrPath) -> None:
@@ -230,17 +236,3 @@ class TruthWriter:
     def write(self, truth: TruthFrame) -> None:
         self._file.write(truth.to_json() + "\n")
         self.count += 1
-
-    def close(self) -> None:
-        self._file.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
