@@ -182,3 +182,22 @@ def test_label_then_eval_two_people(tmp_path: Path, capsys: pytest.CaptureFixtur
     metrics = json.loads(capsys.readouterr().out)
     assert metrics["frames"] == 60
     assert metrics["labels_correct"] > 0.9
+
+
+def test_progress_bar_only_on_a_terminal() -> None:
+    import io
+
+    from service.offline import _Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty, pipe = Tty(), io.StringIO()
+    for stream in (tty, pipe):
+        bar = _Progress(100, stream)
+        bar.step(50)
+        bar.close()
+    assert "100.0 %  1 frames" in tty.getvalue()
+    assert "label [" in tty.getvalue()
+    assert pipe.getvalue() == ""
