@@ -64,11 +64,7 @@ def source_items(
     from replay.sources import open_source
 
     src = open_source(spec, rate=rate, seed=seed, place="random", duration=seconds)
-    out = [
-        Item(frame_to_input(it.frame), it.truth)
-        for it in src
-        if it.truth is not None
-    ]
+    out = [Item(frame_to_input(it.frame), it.truth) for it in src if it.truth is not None]
     return out, float(src.rate)
 
 

@@ -4,7 +4,9 @@ Each joint gets ``K1 = kmax + 1`` slots. Slot 0 is "not seen": a virtual marker 
 joint's prediction whose uncertainty is the prediction's, costing ``miss_cost``. Slots 1..kmax
 hold the nearest markers within the joint's gate; their unary cost is the squared distance to
 the prediction in units of the prediction's sigma, capped (so bone lengths can overrule a bad
-prediction), minus a bonus when the DTrack id is the one this joint had last frame. Unused
+prediction), plus the log of how much that sigma has grown while the joint was unseen (the
+Gaussian's normalization: a joint whose gate has grown gains less from any one marker, so it
+cannot outbid a well-tracked joint or grab a ghost cheaply), minus a bonus when the DTrack id is the one this joint had last frame. Unused
 slots cost +inf.
 """
 
@@ -29,6 +31,7 @@ def select_candidates(
     gate: FloatArray,
     last_ids: IntArray,
     miss_cost: FloatArray,
+    extra: FloatArray,
     unary_cap: float,
     id_bonus: float,
     kmax: int,
@@ -38,7 +41,7 @@ def select_candidates(
     markers : (n, 3) mm; marker_ids : (n,); available : (n,) bool (False: owned elsewhere)
     pred : (J, 3) mm predicted positions; sigma : (J,) mm their std; gate : (J,) mm radius
     last_ids : (J,) DTrack id of each joint's marker last frame (-1: none)
-    miss_cost : (J,) cost of "not seen"
+    miss_cost : (J,) cost of "not seen"; extra : (J,) added to every real candidate
     Returns cidx (J, K1) marker index or -1, cpos (J, K1, 3) mm, csig (J, K1) mm,
     unary (J, K1).
     """
@@ -75,7 +78,7 @@ def select_candidates(
             cidx[j, m] = i
             cpos[j, m, :] = markers[i]
             d2 = keys[i] + (1e12 if keys[i] < -1e11 else 0.0)
-            u = min(0.5 * d2 / s2, unary_cap)
+            u = min(0.5 * d2 / s2, unary_cap) + extra[j]
             if last_ids[j] >= 0 and marker_ids[i] == last_ids[j]:
                 u -= id_bonus
             unary[j, m] = u

@@ -101,8 +101,9 @@ class MotionModel:
         params: Params,
         dt_frame: float,
         reach: FloatArray,
-    ) -> tuple[FloatArray, FloatArray]:
-        """Predicted positions (J, 3) mm and their std (J,) mm at time ``t`` (s).
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Predicted positions (J, 3) mm, their std (J,) mm and the std of a joint seen last
+        frame (J,) mm (the measured one-frame prediction noise) at time ``t`` (s).
 
         head_pos (3,) and head_rot (3, 3) are this frame's head body (room = R @ body + pos).
         reach (J,) mm bounds the std: the joint's distance along the tree from the head.
@@ -125,7 +126,7 @@ class MotionModel:
         pred[never] = head_pos
         sigma[never] = reach[never]
         sigma[0] = params.noise_mm
-        return pred, sigma
+        return pred, sigma, noise
 
     def update(
         self,

@@ -17,14 +17,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from service.tracking.robust.chains import backtrack, pair_cost, subtree_costs
+from service.tracking.robust.chains import backtrack, direction_cost, pair_cost, subtree_costs
 from service.tracking.robust.topology import Topology
 from service.tracking.robust.torso import best_torso, chirality_cost
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-MAX_BRANCH_DEPTH = 2
+MAX_BRANCH_DEPTH = 3
 GREEDY_ROUNDS = 3
 
 
@@ -151,6 +151,89 @@ def labeling_cost(
     return out
 
 
+@numba.njit(cache=True)
+def slots_cost(
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    slots: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    cap: float,
+) -> float:
+    """The cost :func:`solve_tree` minimizes, of one given labeling (J,) slots."""
+    nj = parents.shape[0]
+    c = 0.0
+    for j in range(1, nj):
+        a = slots[j]
+        c += unary[j, a]
+        p = parents[j]
+        b = slots[p]
+        if a != 0 or b != 0 or p == 0:
+            c += pair_cost(cpos[j, a], csig[j, a], cpos[p, b], csig[p, b], bone_len[j],
+                           bone_sig[j], cap)  # fmt: skip
+            if dir_weight > 0.0 and a != 0 and (b != 0 or p == 0):
+                c += direction_cost(cpos[j, a], cpos[p, b], bone_dir[j], dir_weight)
+    for q in range(pair_a.shape[0]):
+        i = pair_a[q]
+        k = pair_b[q]
+        a = slots[i]
+        b = slots[k]
+        if a == 0 and b == 0:
+            continue
+        if a > 0 and b > 0 and cidx[i, a] >= 0 and cidx[i, a] == cidx[k, b]:
+            return np.inf
+        c += pair_cost(cpos[i, a], csig[i, a], cpos[k, b], csig[k, b], pair_len[q], pair_sig[q],
+                       cap)  # fmt: skip
+        for r in range(chir_left.shape[0]):
+            if chir_left[r] == i and chir_right[r] == k:
+                c += chirality_cost(cpos[i, a], cpos[k, b], axis, pair_len[q], chir_weight)
+            if chir_left[r] == k and chir_right[r] == i:
+                c += chirality_cost(cpos[k, b], cpos[i, a], axis, pair_len[q], chir_weight)
+    return c
+
+
+def evaluate(
+    topo: Topology, prob: Problem, slots: IntArray, chir_weight: float, cap: float
+) -> float:
+    """The labeling cost of ``slots`` (J,) under ``prob``."""
+    return float(
+        slots_cost(
+            topo.parents,
+            topo.pair_a,
+            topo.pair_b,
+            topo.chir_left,
+            topo.chir_right,
+            slots,
+            prob.cidx,
+            prob.cpos,
+            prob.csig,
+            prob.unary,
+            prob.bone_len,
+            prob.bone_sig,
+            prob.bone_dir,
+            prob.dir_weight,
+            prob.pair_len,
+            prob.pair_sig,
+            prob.axis,
+            chir_weight,
+            cap,
+        )  # fmt: skip
+    )
+
+
 def _solve(topo: Topology, prob: Problem, chir_weight: float, cap: float) -> tuple[IntArray, float]:
     return solve_tree(  # type: ignore[no-any-return]
         topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
@@ -230,7 +313,7 @@ def _greedy(
         if m >= 0 and m in seen:
             slots[j] = 0
         seen.add(m)
-    return slots, cost
+    return slots, evaluate(topo, prob, slots, chir_weight, cap)
 
 
 def _forbid(prob: Problem, joint: int, slot: int) -> Problem:

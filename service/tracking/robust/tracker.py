@@ -319,7 +319,8 @@ class RobustTracker:
         p = self.params
         bl, bs = subj.bones.mean, subj.bones.sigma(p)
         rch = free.reach(self.topo, bl)
-        pred, sig = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
+        pred, sig, base = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
+        grown = np.minimum(np.log(np.maximum(sig / base, 1.0)), p.growth_cap)
         recent = (t - subj.motion.seen_t) <= 1.5 * dt
         recent[0] = True
         keep_bones(pred, recent, self.topo.parents, self.topo.child_start,
@@ -327,9 +328,10 @@ class RobustTracker:
         gate = p.gate_sigmas * sig + p.gate_extra(dt)
         miss = np.full(self.topo.n_joints, p.miss_cost)
         cidx, cpos, csig, unary = select_candidates(
-            markers, ids, available, pred, sig, gate, subj.motion.last_id, miss,
+            markers, ids, available, pred, sig, gate, subj.motion.last_id, miss, grown,
             p.unary_cap, p.id_bonus, p.kmax_track,
         )  # fmt: skip
+        _reserve_continued(cidx, unary, ids, subj.motion.last_id, p.id_bonus)
         _set_head(cidx, cpos, csig, unary, head_pos, p.noise_mm)
         csig[1:, 1:] = p.noise_mm
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
@@ -580,6 +582,29 @@ class RobustTracker:
             status=np.full(nj, int(JointStatus.PREDICTED if known else JointStatus.MISSING)),
             joint_confidence=np.zeros(nj),
         )
+
+
+def _reserve_continued(
+    cidx: IntArray, unary: FloatArray, ids: IntArray, last_id: IntArray, bonus: float
+) -> None:
+    """A marker that continues a joint's DTrack id near its prediction is that joint's.
+
+    Where exactly one joint holds a marker's id from last frame within 2 sigma of its prediction
+    (unary below ``2 - bonus``), no other joint may take it: the id cue, while it holds, settles
+    that marker before the solve (with new ids every frame this never fires).
+    """
+    real = cidx >= 0
+    same = real & (ids[np.maximum(cidx, 0)] == last_id[:, None]) & (last_id[:, None] >= 0)
+    strong = same & (unary <= 2.0 - bonus)
+    if not strong.any():
+        return
+    owners: dict[int, int] = {}
+    for j, a in zip(*np.nonzero(strong), strict=True):
+        m = int(cidx[j, a])
+        owners[m] = -1 if m in owners and owners[m] != j else int(j)
+    for m, j in owners.items():
+        if j >= 0:
+            unary[(cidx == m) & (np.arange(cidx.shape[0])[:, None] != j)] = np.inf
 
 
 def _set_head(

@@ -1,0 +1,98 @@
+"""Each failure mode of the paper, short and seeded: the robust tracker passes, the paper fails.
+
+Frames come from ``replay`` (synthetic scenarios, and short excerpts of the real captures in
+../shared/data converted with random heading); scoring is the bench's (``bench.bench_robust``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bench.bench_robust import apply_condition, run, source_items
+from service.tracking.skeleton import load_skeleton
+
+S19 = load_skeleton("paper-19")
+S17 = load_skeleton("paper-17")
+
+
+def _synth(name: str, seconds: float, seed: int = 1):
+    return source_items(f"synth:{name}", seconds=seconds, seed=seed)
+
+
+def test_arm_occlusion_two_seconds_is_survived_and_the_paper_is_not() -> None:
+    items, rate = _synth("arm-occlusion", 8.0)  # the 2 s arm gap starts at 3 s
+    robust = run("robust", S19, items, rate)
+    paper = run("paper", S19, items, rate)
+    assert robust.correct >= 0.995
+    assert robust.longest_wrong <= 3
+    assert paper.correct < robust.correct - 0.05
+
+
+def test_ghosts_are_left_unlabeled() -> None:
+    items, rate = _synth("ghosts", 8.0)
+    robust = run("robust", S19, items, rate)
+    paper = run("paper", S19, items, rate)
+    assert robust.ghosts <= 0.005
+    assert robust.correct >= 0.995
+    assert paper.ghosts > 0.1
+
+
+def test_dropouts_are_reacquired() -> None:
+    items, rate = _synth("dropouts", 8.0)
+    robust = run("robust", S19, items, rate)
+    paper = run("paper", S19, items, rate)
+    assert robust.correct >= 0.995
+    assert robust.longest_wrong <= 3
+    assert paper.correct < 0.9
+
+
+def test_self_initialization_from_any_pose_within_half_a_second() -> None:
+    for seed in (1, 2):
+        items, rate = _synth("stand-up", 3.0, seed=seed)
+        robust = run("robust", S19, items, rate)
+        assert robust.first_correct_s <= 0.5
+        assert robust.correct >= 0.99
+
+
+def test_two_people_keep_their_labels() -> None:
+    items, rate = _synth("two-people", 6.0)
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.995
+
+
+def test_new_ids_every_frame_change_nothing_on_clean_motion() -> None:
+    items, rate = _synth("walk", 5.0)
+    fresh = apply_condition(items, "new-ids", rate, seed=2)
+    robust = run("robust", S19, fresh, rate)
+    assert robust.correct >= 0.995
+
+
+def _capture(shared_data: Path, name: str, seconds: float):
+    path = shared_data / f"{name}.c3d"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    return source_items(str(path), seconds=seconds)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["cmu_85_02", "hdm05_bd_05-01_01"])
+def test_real_capture_cold_start_clean(shared_data: Path, name: str) -> None:
+    base, rate = _capture(shared_data, name, 6.0)
+    items = apply_condition(base, "clean", rate)
+    robust = run("robust", S17, items, rate)
+    paper = run("paper", S17, items, rate)
+    assert robust.first_correct_s <= 0.5
+    assert robust.correct >= 0.995
+    assert robust.correct >= paper.correct
+
+
+@pytest.mark.slow
+def test_real_capture_occlusion_beats_the_paper(shared_data: Path) -> None:
+    base, rate = _capture(shared_data, "cmu_85_02", 6.8)
+    items = apply_condition(base, "occlusion", rate, seed=1)
+    robust = run("robust", S17, items, rate)
+    paper = run("paper", S17, items, rate)
+    assert robust.correct >= 0.97
+    assert robust.correct > paper.correct + 0.05

@@ -1,0 +1,94 @@
+"""The Tracker contract: odd input never raises, reset forgets, marker order does not matter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.bench_robust import source_items
+from service.tracking.factory import make_tracker
+from service.tracking.robust.tracker import RobustTracker
+from service.tracking.skeleton import load_skeleton
+from service.tracking.types import FrameInput, SubjectState
+
+S19 = load_skeleton("paper-19")
+
+
+def test_factory_builds_the_robust_tracker() -> None:
+    tracker = make_tracker("robust", S19, rate_hz=60.0)
+    assert isinstance(tracker, RobustTracker)
+    with pytest.raises(ValueError, match="rate_hz"):
+        make_tracker("robust", S19, rate_hz=-1.0)
+
+
+def _frame(n: int = 0, **kw) -> FrameInput:
+    args = dict(frame=1, timestamp=0.0, marker_ids=np.arange(n), markers=np.zeros((n, 3)))
+    args.update(kw)
+    return FrameInput(**args)
+
+
+@pytest.mark.parametrize(
+    "frame",
+    [
+        _frame(0),
+        _frame(3, markers=np.full((3, 3), np.nan)),
+        _frame(
+            2,
+            body_ids=np.array([1]),
+            body_positions=np.array([[0, 0, 1700.0]]),
+            body_rotations=np.eye(3)[None],
+        ),  # fmt: skip
+        _frame(
+            2,
+            body_ids=np.array([1]),
+            body_positions=np.array([[np.nan, 0, 0]]),
+            body_rotations=np.eye(3)[None],
+        ),  # fmt: skip
+        _frame(2, marker_ids=np.arange(5)),  # ids and markers disagree
+        _frame(4, timestamp=None, markers=np.full((4, 3), 1e12)),
+    ],
+)
+def test_odd_input_never_raises(frame: FrameInput) -> None:
+    tracker = RobustTracker(S19, rate_hz=60.0)
+    for _ in range(3):
+        res = tracker.update(frame)
+        assert res.frame == frame.frame
+        for subj in res.subjects:
+            assert subj.positions.shape == (S19.n_joints, 3)
+
+
+def test_marker_order_does_not_change_the_labels() -> None:
+    items, rate = source_items("synth:ghosts", seconds=2.0, seed=4)
+    rng = np.random.default_rng(0)
+    a = RobustTracker(S19, rate_hz=rate)
+    b = RobustTracker(S19, rate_hz=rate)
+    for it in items:
+        f = it.inputs
+        perm = rng.permutation(f.markers.shape[0])
+        g = FrameInput(f.frame, f.timestamp, f.marker_ids[perm], f.markers[perm], f.body_ids,
+                       f.body_positions, f.body_rotations)  # fmt: skip
+        ra, rb = a.update(f), b.update(g)
+        la = {int(f.marker_ids[m]): j for j, m in enumerate(ra.subjects[0].marker_index) if m >= 0}
+        lb = {int(g.marker_ids[m]): j for j, m in enumerate(rb.subjects[0].marker_index) if m >= 0}
+        assert la == lb
+
+
+def test_reset_forgets_and_occluded_joints_are_predicted_with_bone_lengths() -> None:
+    items, rate = source_items("synth:arm-occlusion", seconds=4.0, seed=1)
+    tracker = RobustTracker(S19, rate_hz=rate)
+    states = []
+    for it in items:
+        res = tracker.update(it.inputs)
+        states.append(res.subjects[0].state)
+    assert states[-1] == SubjectState.TRACKING
+    subj = res.subjects[0]
+    hidden = subj.status == 1
+    assert hidden.any()  # the arm is occluded at 3-5 s
+    assert np.all(np.isfinite(subj.positions))
+    bones = tracker._subjects[subj.body_id].bones.mean
+    for j in np.flatnonzero(hidden):
+        p = S19.parents[j]
+        d = np.linalg.norm(subj.positions[j] - subj.positions[p])
+        assert d == pytest.approx(bones[j], rel=0.15)
+    tracker.reset()
+    assert tracker.update(items[0].inputs).subjects[0].state == SubjectState.INITIALIZING
