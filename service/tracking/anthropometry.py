@@ -66,7 +66,11 @@ STATURE_RATIOS: dict[str, float] = {
 # acromion line, 0.818, plus the neck).
 HEAD_BODY_RATIO = 0.93
 
-WIDE_SEGMENTS = frozenset({("shoulder", "elbow"), ("pelvis", "knee")})
+# Skin markers swing on these by up to ±50 mm (data/README.md); the head body moves on the neck
+# relative to shoulders and pelvis just as much (nodding, turning: measured on CMU 85).
+WIDE_SEGMENTS = frozenset(
+    {("shoulder", "elbow"), ("pelvis", "knee"), ("head", "shoulder"), ("head", "pelvis")}
+)
 WIDE_TOLERANCE = 0.15
 TOLERANCE = 0.05
 TOLERANCE_FLOOR = 15.0  # mm
