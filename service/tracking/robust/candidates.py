@@ -6,8 +6,8 @@ hold the nearest markers within the joint's gate; their unary cost is the square
 the prediction in units of the prediction's sigma, capped (so bone lengths can overrule a bad
 prediction), plus the log of how much that sigma has grown while the joint was unseen (the
 Gaussian's normalization: a joint whose gate has grown gains less from any one marker, so it
-cannot outbid a well-tracked joint or grab a ghost cheaply), minus a bonus when the DTrack id is the one this joint had last frame. Unused
-slots cost +inf.
+cannot outbid a well-tracked joint or grab a ghost cheaply), minus a bonus when the DTrack id
+is the one this joint had last frame. Unused slots cost +inf.
 """
 
 from __future__ import annotations

@@ -230,17 +230,18 @@ def evaluate(
             prob.axis,
             chir_weight,
             cap,
-        )  # fmt: skip
+        )
     )
 
 
 def _solve(topo: Topology, prob: Problem, chir_weight: float, cap: float) -> tuple[IntArray, float]:
-    return solve_tree(  # type: ignore[no-any-return]
+    sol: tuple[IntArray, float] = solve_tree(
         topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
         topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right,
         prob.cidx, prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig,
         prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight, cap,
     )  # fmt: skip
+    return sol
 
 
 def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:

@@ -234,7 +234,7 @@ class RobustTracker:
         return t
 
     def _heads(self, frame: FrameInput) -> list[tuple[int, FloatArray, FloatArray]]:
-        out = []
+        out: list[tuple[int, FloatArray, FloatArray]] = []
         bids = np.asarray(frame.body_ids, dtype=np.int64).reshape(-1)
         bpos = np.asarray(frame.body_positions, dtype=np.float64).reshape(-1, 3)
         brot = np.asarray(frame.body_rotations, dtype=np.float64).reshape(-1, 3, 3)

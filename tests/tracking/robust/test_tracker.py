@@ -37,13 +37,13 @@ def _frame(n: int = 0, **kw) -> FrameInput:
             body_ids=np.array([1]),
             body_positions=np.array([[0, 0, 1700.0]]),
             body_rotations=np.eye(3)[None],
-        ),  # fmt: skip
+        ),
         _frame(
             2,
             body_ids=np.array([1]),
             body_positions=np.array([[np.nan, 0, 0]]),
             body_rotations=np.eye(3)[None],
-        ),  # fmt: skip
+        ),
         _frame(2, marker_ids=np.arange(5)),  # ids and markers disagree
         _frame(4, timestamp=None, markers=np.full((4, 3), 1e12)),
     ],
