@@ -657,3 +657,107 @@ def track_offline(
                         frame_message(inputs, result, skeleton, received=0.0, latency_ms=0.0)
                     )
     return scored(messages, truth, faulty), faulty
+
+
+def crowded(items: Sequence[ReplayItem], extra: int, *, seed: int = 0) -> list[ReplayItem]:
+    """``items`` with ``extra`` random stray markers added to every frame (ids from 100 000,
+    fixed per slot, positions in the capture volume): the 10x-markers overload."""
+    import dataclasses
+
+    from protocol import Marker, format_frame
+
+    rng = np.random.default_rng([seed, 10])
+    base = rng.uniform((-1400, -1900, 0), (1400, 1900, 2200), (extra, 3))
+    out = []
+    for item in items:
+        pos = np.round(base + rng.normal(0.0, 2.0, base.shape), 3).tolist()
+        strays = tuple(Marker(100_000 + k, 1.0, tuple(p)) for k, p in enumerate(pos))  # type: ignore[arg-type]
+        frame = dataclasses.replace(item.frame, markers=item.frame.markers + strays)
+        out.append(dataclasses.replace(item, datagram=format_frame(frame), frame=frame))
+    return out
+
+
+@dataclass
+class Sampler:
+    """Samples the service process's RSS (and optional probes) every ``period`` s."""
+
+    pid: int
+    period: float = 0.05
+    probes: dict[str, Any] = field(default_factory=dict)
+    rss: list[int] = field(default_factory=list)
+    peaks: dict[str, float] = field(default_factory=dict)
+    _task: asyncio.Task[None] | None = None
+
+    def start(self) -> Sampler:
+        self._task = asyncio.create_task(self._run())
+        return self
+
+    async def _run(self) -> None:
+        import psutil
+
+        proc = psutil.Process(self.pid)
+        while True:
+            self.rss.append(int(proc.memory_info().rss))
+            for name, probe in self.probes.items():
+                self.peaks[name] = max(self.peaks.get(name, 0.0), float(probe()))
+            await asyncio.sleep(self.period)
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+
+
+async def stream_forever(
+    items: Sequence[ReplayItem], target: tuple[str, int], rate: float, stop: asyncio.Event
+) -> int:
+    """Send ``items`` round and round at ``rate`` Hz until ``stop`` (counters keep rising, as
+    from a controller that runs on). Returns the datagrams sent."""
+    import dataclasses
+
+    from protocol import format_frame
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((LOCALHOST, 0))
+    t0, k, n = time.perf_counter(), 0, len(items)
+    try:
+        while not stop.is_set():
+            delay = t0 + k / rate - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            item = items[k % n]
+            data = item.datagram
+            if k >= n:
+                frame = dataclasses.replace(item.frame, frame=item.frame.frame + (k // n) * n)
+                data = format_frame(frame)
+            with contextlib.suppress(OSError):
+                sock.sendto(data, target)
+            k += 1
+    finally:
+        sock.close()
+    return k
+
+
+async def first_tracking_frame(ws_url: str, within: float = 20.0) -> tuple[float, dict[str, Any]]:
+    """Connect (retrying) and wait for a frame whose subjects all track; returns the time
+    (perf counter) it arrived and the message."""
+    from websockets.asyncio.client import connect
+
+    deadline = time.perf_counter() + within
+    while time.perf_counter() < deadline:
+        try:
+            async with connect(ws_url, open_timeout=2, close_timeout=1) as ws:
+                while time.perf_counter() < deadline:
+                    msg = json.loads(await asyncio.wait_for(ws.recv(), 2))
+                    subjects = msg.get("subjects") or []
+                    if subjects and all(s["state"] == "tracking" for s in subjects):
+                        return time.perf_counter(), msg
+        except (OSError, TimeoutError):
+            await asyncio.sleep(0.02)
+        except Exception as exc:  # websockets' handshake errors while the server starts
+            if type(exc).__module__.startswith("websockets"):
+                await asyncio.sleep(0.02)
+                continue
+            raise
+    raise TimeoutError("no tracking frame")
