@@ -1,4 +1,8 @@
-"""Fixtures of the browser tests: one chromium and one ``somtrack demo`` per session."""
+"""Fixtures of the browser tests: one chromium and one ``somtrack demo`` per test module.
+
+Not per session: Playwright's sync API keeps an event loop running in the main thread while it
+is open, and the asyncio tests collected after these could not start theirs.
+"""
 
 from __future__ import annotations
 
@@ -9,16 +13,17 @@ import pytest
 from harness import Demo, chromium_browser, live_demo, new_page
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     with chromium_browser() as b:
         yield b
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def demo() -> Iterator[Demo]:
     # pages served from elsewhere (the browser client example) need their origin allowed
     with live_demo(env={"SOMTRACK_ALLOWED_ORIGINS": "*"}) as d:
+        d.wait_tracking()
         yield d
 
 

@@ -8,11 +8,13 @@ is closed and chromium would otherwise keep trying Google's hosts).
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -48,7 +50,7 @@ class Demo:
         self.proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
 
-    def start(self, timeout: float = 30.0) -> None:
+    def start(self, timeout: float = 60.0) -> None:
         cmd = [*somtrack_executable(), "demo", "--http", self.http, *self.extra]
         proc = self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=self.env, cwd=ROOT
@@ -74,6 +76,18 @@ class Demo:
             raise RuntimeError("somtrack demo did not start:\n" + "".join(self.output))
         self.url, self.ws_url = urls["viewer"], urls["websocket"]
         self.http = self.url.removeprefix("http://").rstrip("/")  # the port it got, for restarts
+
+    def health(self) -> dict[str, Any]:
+        with urllib.request.urlopen(self.url + "healthz", timeout=5) as response:
+            return dict(json.loads(response.read()))
+
+    def wait_tracking(self, limit: float = 60.0) -> None:
+        """Until the tracker reports a subject ``tracking`` (slow on a loaded machine)."""
+        wait_until(
+            lambda: "tracking" in self.health().get("tracker", {}).get("subjects", {}).values(),
+            limit,
+            "a subject tracking",
+        )
 
     def stop(self) -> None:
         proc, self.proc = self.proc, None

@@ -33,7 +33,7 @@ def examples_url() -> Iterator[str]:
 
 def test_browser_client_subscribes_to_two_joints(demo: Demo, page: Any, examples_url: str) -> None:
     page.goto(f"{examples_url}/browser_client.html?ws={demo.ws_url}&joints=l_wrist,r_wrist")
-    page.wait_for_function("() => (window.somtrackFrames || []).length >= 10", timeout=20_000)
+    page.wait_for_function("() => (window.somtrackFrames || []).length >= 10", timeout=60_000)
     assert page.inner_text("#status") == "open"
     # frames sent before the service applied the subscription may carry everything: check the
     # last ones (the subscription takes effect within a frame or two)

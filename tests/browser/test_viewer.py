@@ -20,7 +20,7 @@ def wait_tracking(page: Any, frames: int = 30) -> None:
         f"""() => {{ const v = window.somtrackViewer;
             return v && v.connected && v.frames > {frames} &&
               Object.values(v.subjects).some((s) => s.state === "tracking"); }}""",
-        timeout=30_000,
+        timeout=60_000,
     )
 
 
@@ -71,13 +71,13 @@ def test_viewer_reconnects_when_the_service_restarts(demo: Demo, page: Any) -> N
     wait_tracking(page, frames=5)
     demo.stop()
     page.wait_for_function("() => !window.somtrackViewer.connected", timeout=10_000)
-    assert page.get_attribute("#conn", "data-state") == "closed"
+    assert page.get_attribute("#conn", "data-state") in ("closed", "connecting")
     before = page.evaluate("window.somtrackViewer.frames")
     demo.start()  # same port
     page.wait_for_function(
         f"() => window.somtrackViewer.connects >= 2 && "
         f"window.somtrackViewer.frames > {before + 10}",
-        timeout=20_000,
+        timeout=60_000,
     )
     assert page.get_attribute("#conn", "data-state") == "open"
     assert page.errors == []

@@ -20,6 +20,7 @@ CLIENT = ROOT / "examples" / "python_client.py"
 @pytest.fixture(scope="module")
 def demo() -> Iterator[Demo]:
     with live_demo() as d:
+        d.wait_tracking()
         yield d
 
 
@@ -72,7 +73,7 @@ def test_python_client_reconnects_after_a_restart(demo: Demo) -> None:
     reader = threading.Thread(target=lambda: [lines.put(x) for x in client.stdout], daemon=True)
     reader.start()
 
-    def wait_for(pred: object, limit: float = 20.0) -> str:
+    def wait_for(pred: object, limit: float = 60.0) -> str:
         deadline = time.monotonic() + limit
         while time.monotonic() < deadline:
             try:

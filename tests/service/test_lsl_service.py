@@ -48,6 +48,7 @@ def lsl_samples(inlet: pylsl.StreamInlet, seconds: float) -> list[tuple[list[flo
 async def test_lsl_stream_matches_the_websocket_frames() -> None:
     skeleton = load_skeleton("paper-19")
     with live_demo("--rate", "30", env={"SOMTRACK_LSL": "true"}) as demo:
+        await asyncio.to_thread(demo.wait_tracking)
         prefix = f"somtrack-{socket.gethostname()}-body-"
         query = f"starts-with(source_id,'{prefix}')"
         found = await asyncio.to_thread(pylsl.resolve_bypred, query, 1, 15)

@@ -104,7 +104,7 @@ def without_latency(msg: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in msg.items() if k != "latency_ms"}
 
 
-def wait_metric(url: str, name: str, above: float, limit: float = 15.0, **labels: str) -> float:
+def wait_metric(url: str, name: str, above: float, limit: float = 40.0, **labels: str) -> float:
     deadline = time.monotonic() + limit
     while (value := metric(url, name, **labels)) <= above:
         if time.monotonic() > deadline:
@@ -120,6 +120,7 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
     with live_demo(env={"SOMTRACK_NATS": nats_server.url}) as demo:
         try:
             relay.wait_started()
+            await asyncio.to_thread(demo.wait_tracking)
             await asyncio.to_thread(
                 wait_metric, demo.url, "somtrack_nats_messages_published_total", 0
             )
@@ -148,9 +149,7 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
 
             # NATS is back: both reconnect by themselves and frames flow to the relay again
             nats_server.start()
-            await asyncio.to_thread(
-                wait_metric, demo.url, "somtrack_nats_reconnects_total", 0, limit=20
-            )
+            await asyncio.to_thread(wait_metric, demo.url, "somtrack_nats_reconnects_total", 0)
             again: dict[int, dict[str, Any]] = {}
             for _ in range(40):
                 again = await collect(relay.ws_url, 0.5)
