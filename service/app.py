@@ -50,7 +50,9 @@ class Service:
         self.metrics = Metrics()
         self.skeleton = load_skeleton(settings.skeleton)
         self.tracker_kind = settings.tracker_kind if tracker is None else type(tracker).__name__
-        self.tracker = tracker or make_tracker(settings.tracker_kind, self.skeleton)
+        self.tracker = tracker or make_tracker(
+            settings.tracker_kind, self.skeleton, rate_hz=settings.rate_hz
+        )
         self.sinks = (
             build_sinks(settings, self.skeleton, self.metrics.registry) if sinks is None else sinks
         )

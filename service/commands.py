@@ -234,6 +234,7 @@ def run_demo(args: argparse.Namespace) -> int:
         replay = ReplayServer(source, target=("127.0.0.1", 9), command_port=0, autostart=False)
         async with replay:
             control = {
+                "rate_hz": source.rate,
                 "controller": "127.0.0.1",
                 "controller_port": replay.command_port,
                 "controller_output": True,

@@ -83,6 +83,9 @@ class Settings(BaseSettings):
     tracker: Literal["paper", "robust"] | None = Field(
         None, description="tracker kind (default: robust when available, else paper)"
     )
+    rate_hz: float | None = Field(
+        None, gt=0, le=10000, description="nominal DTrack frame rate, Hz (unset: from ts)"
+    )
     heads: IntList = Field(
         default_factory=list, description="6d body ids that are heads (empty: every 6d body)"
     )

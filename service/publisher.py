@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from websockets.asyncio.server import ServerConnection
+from websockets.asyncio.server import ServerConnection, broadcast
 from websockets.exceptions import ConnectionClosed
 
 from service.logs import get_logger, log_event
@@ -85,6 +85,7 @@ class Client:
         self.wake = asyncio.Event()
         self.next_due = 0.0
         self.sent = 0
+        self.busy = False  # the sender task is waiting in send() (flow control)
         self.peer = _peer(ws)
 
 
@@ -99,6 +100,11 @@ def _peer(ws: ServerConnection) -> str:
 class Publisher:
     """Fans frames out to WebSocket clients and sinks. Reusable by ``relay``: any source may
     call :meth:`publish` with ready schema-v1 frame dicts.
+
+    Fast path: a client whose sender is idle and whose transport buffer is below websockets'
+    write limit gets the frame written at once, inside ``publish`` (as ``websockets.broadcast``
+    does: no task switch per client, which is most of the cost with many clients). Any other
+    client gets it in its slot, for its sender task, which waits for the client's flow control.
 
     ``hello`` is the first message each client gets; ``clock`` is perf-counter seconds.
     """
@@ -141,6 +147,7 @@ class Publisher:
             encoded = EncodedFrame.encode(message, t0)
         cache: dict[tuple[object, ...], EncodedFrame] = {EVERYTHING.content_key: encoded}
         dropped = 0
+        clock, metrics = self.clock, self.metrics
         for client in self.clients:
             sub = client.subscription
             enc = cache.get(sub.content_key)
@@ -149,6 +156,18 @@ class Publisher:
                     message, subjects=sub.subjects, joints=sub.joints, unlabeled=sub.unlabeled
                 )
                 enc = cache[sub.content_key] = EncodedFrame.encode(narrowed, encoded.t0)
+            ws = client.ws
+            if not client.busy and ws.transport.get_write_buffer_size() < ws.write_limit_high:
+                now = clock()
+                if not self._due(client, now):
+                    metrics.ws_dropped("rate_limit")
+                    continue
+                data, latency = enc.render(now)
+                broadcast((ws,), data, text=True)  # a write, no await: flow control is above
+                client.sent += 1
+                if latency >= 0:
+                    metrics.frame_latency.observe(latency)
+                continue
             if client.slot is not None:
                 dropped += 1
             client.slot = enc
@@ -222,19 +241,31 @@ class Publisher:
             enc, client.slot = client.slot, None
             if enc is None:
                 continue
-            rate = client.subscription.max_rate_hz
             now = clock()
-            if rate is not None:
-                if now < client.next_due:
-                    metrics.ws_dropped("rate_limit")
-                    continue
-                period = 1.0 / rate
-                client.next_due = max(client.next_due + period, now - period / 2)
+            if not self._due(client, now):
+                metrics.ws_dropped("rate_limit")
+                continue
             data, latency = enc.render(now)
-            await ws.send(data, text=True)
+            client.busy = True
+            try:
+                await ws.send(data, text=True)
+            finally:
+                client.busy = False
             client.sent += 1
             if latency >= 0:
                 observe(latency)
+
+    @staticmethod
+    def _due(client: Client, now: float) -> bool:
+        """Whether the client's ``max_rate_hz`` lets a frame go now (and book it if so)."""
+        rate = client.subscription.max_rate_hz
+        if rate is None:
+            return True
+        if now < client.next_due:
+            return False
+        period = 1.0 / rate
+        client.next_due = max(client.next_due + period, now - period / 2)
+        return True
 
     async def close(self, code: int = 1001, reason: str = "server shutting down") -> None:
         """Close every client with ``code`` (1001: going away) and wait for them."""
