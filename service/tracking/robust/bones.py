@@ -74,6 +74,7 @@ class LengthModel:
     mean: FloatArray
     var: FloatArray
     count: FloatArray
+    _sigma: FloatArray | None = None  # cache of sigma(), cleared when the model changes
 
     @classmethod
     def from_reference(cls, ref: FloatArray) -> LengthModel:
@@ -81,14 +82,18 @@ class LengthModel:
 
     def sigma(self, params: Params) -> FloatArray:
         """(m,) mm: the scale of the pair cost, so that it caps at the tolerance."""
+        if self._sigma is not None:
+            return self._sigma
         floor = params.bone_floor_rel * self.mean + params.bone_floor_mm
         tol = np.maximum(floor, 3.0 * np.sqrt(self.var))
         scale: FloatArray = tol / np.sqrt(2.0 * params.pair_cap)
+        self._sigma = scale
         return scale
 
     def commit(self, measured: FloatArray) -> None:
         """Replace the references by lengths measured at commit (NaN where not measured)."""
         ok = np.isfinite(measured)
+        self._sigma = None
         self.mean[ok] = measured[ok]
         self.var[ok] = 0.0
         self.count[ok] = 1.0
@@ -107,6 +112,7 @@ class LengthModel:
         dev = np.clip(np.where(ok, measured - self.mean, 0.0), -tol, tol)
         alpha = np.maximum(1.0 / (self.count + 1.0), params.learn_alpha(rate_hz))
         a = np.where(ok, alpha, 0.0)
+        self._sigma = None
         self.mean += a * dev
         self.var = (1.0 - a) * (self.var + a * dev * dev)
         self.count += ok

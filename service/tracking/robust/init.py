@@ -34,15 +34,14 @@ def yaw_frame(head_rot: FloatArray, head_axes: FloatArray) -> FloatArray:
     head_rot (3, 3) room = R @ body; head_axes (3, 3) rows are right/forward/up in body axes.
     """
     fwd = head_rot @ head_axes[1]
-    flat = fwd - ROOM_UP * (fwd @ ROOM_UP)
-    if np.linalg.norm(flat) < 0.3:  # looking straight up or down: use the right axis instead
+    fx, fy = float(fwd[0]), float(fwd[1])  # forward projected on the floor (room z up)
+    if fx * fx + fy * fy < 0.09:  # looking straight up or down: right axis instead
         right = head_rot @ head_axes[0]
-        right = right - ROOM_UP * (right @ ROOM_UP)
-        flat = np.cross(ROOM_UP, right)
-    n = np.linalg.norm(flat)
-    flat = flat / n if n > 1e-9 else np.array([0.0, 1.0, 0.0])
-    right = np.cross(flat, ROOM_UP)
-    return np.stack([right, flat, ROOM_UP], axis=1)
+        fx, fy = -float(right[1]), float(right[0])  # up x right
+    n = (fx * fx + fy * fy) ** 0.5
+    fx, fy = (fx / n, fy / n) if n > 1e-9 else (0.0, 1.0)
+    # columns: right = forward x up = (fy, -fx, 0), forward, up
+    return np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
 
 
 def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArray:

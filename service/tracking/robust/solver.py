@@ -126,12 +126,22 @@ def labeling_cost(
     cap: float,
 ) -> FloatArray:
     """(J,) structural cost per joint of a given labeling (bones to parent, torso pairs, split
-    between the two ends): how well the measured joints fit the skeleton. pos (J, 3) mm."""
+    between the two ends): how well the measured joints fit the skeleton. pos (J, 3) mm.
+
+    Unlike the tracking cost this is state-free: a bone or pair with one end unseen costs a fixed
+    half cap (a marker hanging off unseen joints is weakly explained), none with both unseen.
+    """
     nj = parents.shape[0]
     out = np.zeros(nj)
+    dangling = 0.5 * cap
     for j in range(1, nj):
         p = parents[j]
-        if seen[j] or seen[p]:
+        if seen[j] != seen[p]:
+            c = dangling
+            out[j] += 0.5 * c if p > 0 else c
+            if p > 0:
+                out[p] += 0.5 * c
+        elif seen[j]:
             c = pair_cost(pos[j], sig[j], pos[p], sig[p], bone_len[j], bone_sig[j], cap)
             out[j] += 0.5 * c if p > 0 else c
             if p > 0:
@@ -139,7 +149,10 @@ def labeling_cost(
     for q in range(pair_a.shape[0]):
         i = pair_a[q]
         k = pair_b[q]
-        if seen[i] or seen[k]:
+        if seen[i] != seen[k]:
+            out[i] += 0.5 * dangling
+            out[k] += 0.5 * dangling
+        elif seen[i]:
             c = pair_cost(pos[i], sig[i], pos[k], sig[k], pair_len[q], pair_sig[q], cap)
             for r in range(chir_left.shape[0]):
                 if chir_left[r] == i and chir_right[r] == k:

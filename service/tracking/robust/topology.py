@@ -34,6 +34,8 @@ class Topology:
     chir_left, chir_right : (Q,) int64, left/right twins among the torso joints
     mirror : (J,) int64, each joint's left/right twin (itself if none)
     depth : (J,) int64, number of bones from the head
+    paths : (J, J) float64, ``paths[j, k] = 1`` where bone k lies on the path head -> j, so
+        ``paths @ bone_lengths`` is every joint's reach from the head
     """
 
     parents: IntArray
@@ -48,6 +50,7 @@ class Topology:
     chir_right: IntArray
     mirror: IntArray
     depth: IntArray
+    paths: NDArray[np.float64]
 
     @property
     def n_joints(self) -> int:
@@ -74,8 +77,11 @@ def build_topology(skeleton: Skeleton) -> Topology:
     t = np.array(torso, dtype=np.int64)
     left = [c for c in torso if skeleton.joints[c].startswith("l_") and int(mirror[c]) in torso]
     depth = np.zeros(n, dtype=np.int64)
+    paths = np.zeros((n, n))
     for j in range(1, n):
         depth[j] = depth[parents[j]] + 1
+        paths[j] = paths[parents[j]]
+        paths[j, j] = 1.0
     return Topology(
         parents=parents,
         order=order,
@@ -89,4 +95,5 @@ def build_topology(skeleton: Skeleton) -> Topology:
         chir_right=np.array([int(mirror[c]) for c in left], dtype=np.int64),
         mirror=mirror.astype(np.int64),
         depth=depth,
+        paths=paths,
     )

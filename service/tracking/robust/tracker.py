@@ -72,8 +72,7 @@ class _Subject:
     stable: int = 0
     tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
     tentative_pos: FloatArray | None = None  # (J, 3) mm
-    reid_count: int = 0
-    reid_joints: tuple[int, ...] = ()
+    reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
     last_seen_any: float = -math.inf
@@ -318,7 +317,7 @@ class RobustTracker:
     ) -> tuple[Problem, FloatArray, FloatArray]:
         p = self.params
         bl, bs = subj.bones.mean, subj.bones.sigma(p)
-        rch = free.reach(self.topo, bl)
+        rch = self.topo.paths @ bl
         pred, sig, base = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
         grown = np.minimum(np.log(np.maximum(sig / base, 1.0)), p.growth_cap)
         recent = (t - subj.motion.seen_t) <= 1.5 * dt
@@ -371,37 +370,28 @@ class RobustTracker:
         fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
         fidx = assigned_markers(fprob, fslots)
         fidx[0] = -1
-        diff = (midx >= 0) & (fidx >= 0) & (midx != fidx)
-        diff[0] = False
         agree = (midx >= 0) & (fidx == midx)
-        if diff.any():
-            hyb = midx.copy()
-            hyb[diff] = fidx[diff]
-            taken = set(fidx[diff].tolist())
-            for j in np.flatnonzero(~diff):
-                if hyb[j] in taken:
-                    hyb[j] = -1
-            cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
+        cost_t = None
+        counts: dict[tuple[int, ...], int] = {}
+        adopt = midx.copy()
+        for hyb in _relabelings(midx, fidx):
+            if cost_t is None:
+                cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
             cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
-            joints = tuple(np.flatnonzero(diff).tolist())
-            # Only a relabeling of the joints tracking sees: the state-free solve can't tell a
-            # ghost from a returning marker, so it neither adds nor drops joints.
-            same_joints = bool(np.array_equal(hyb >= 0, midx >= 0))
-            if same_joints and cost_h < cost_t - p.reid_margin:
-                subj.reid_count = subj.reid_count + 1 if joints == subj.reid_joints else 1
-                subj.reid_joints = joints
-                if subj.reid_count >= p.commit_frames:
-                    changed = hyb != midx
-                    midx = hyb
-                    subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
-                    subj.motion.vel[changed] = 0.0
-                    subj.streak[changed] = 0
-                    subj.reid_count = 0
-                    reinit = 1
-            else:
-                subj.reid_count = 0
-        else:
-            subj.reid_count = 0
+            if cost_h < cost_t - p.reid_margin:
+                key = tuple(np.flatnonzero(hyb != midx).tolist())
+                counts[key] = subj.reid_counts.get(key, 0) + 1
+                if counts[key] >= p.commit_frames:
+                    adopt[list(key)] = hyb[list(key)]
+                    del counts[key]
+        subj.reid_counts = counts
+        changed = adopt != midx
+        if changed.any():
+            midx = adopt
+            subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
+            subj.motion.vel[changed] = 0.0
+            subj.streak[changed] = 0
+            reinit = 1
         seen = midx >= 0
         seen[0] = True
         meas = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
@@ -584,6 +574,58 @@ class RobustTracker:
         )
 
 
+def _relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
+    """Candidate corrections of the tracked labeling (J,) by the state-free one, one per group.
+
+    Only markers that both labelings use move (to the state-free solve's joint), so the set of
+    labeled markers stays the same: the state-free solve can't tell a ghost from a returning
+    marker, so it must not add or drop markers, only say which joint an already labeled marker
+    belongs to. Moves that chain through each other's joints (a swap, a shift along a limb) form
+    one group, judged on its own; a group that would push out a marker that does not move is
+    dropped.
+    """
+    t = tracked.copy()
+    t[0] = -1
+    f = free_.copy()
+    f[0] = -1
+    where_t = {int(m): j for j, m in enumerate(t.tolist()) if m >= 0}
+    where_f = {int(m): j for j, m in enumerate(f.tolist()) if m >= 0}
+    moving = {
+        m: (where_t[m], where_f[m]) for m in where_t if m in where_f and where_t[m] != where_f[m]
+    }
+    if not moving:
+        return []
+    # union-find over joints connected by a move
+    root = {j: j for pair in moving.values() for j in pair}
+
+    def find(j: int) -> int:
+        while root[j] != j:
+            root[j] = root[root[j]]
+            j = root[j]
+        return j
+
+    for a, b in moving.values():
+        root[find(a)] = find(b)
+    groups: dict[int, list[int]] = {}
+    for m, (a, _) in moving.items():
+        groups.setdefault(find(a), []).append(m)
+    out = []
+    for ms in groups.values():
+        hyb = tracked.copy()
+        for m in ms:
+            hyb[moving[m][0]] = -1
+        ok = True
+        for m in ms:
+            j = moving[m][1]
+            if hyb[j] >= 0:
+                ok = False  # would push out a tracked marker that the group does not move
+                break
+            hyb[j] = m
+        if ok:
+            out.append(hyb)
+    return out
+
+
 def _reserve_continued(
     cidx: IntArray, unary: FloatArray, ids: IntArray, last_id: IntArray, bonus: float
 ) -> None:
@@ -598,13 +640,9 @@ def _reserve_continued(
     strong = same & (unary <= 2.0 - bonus)
     if not strong.any():
         return
-    owners: dict[int, int] = {}
-    for j, a in zip(*np.nonzero(strong), strict=True):
-        m = int(cidx[j, a])
-        owners[m] = -1 if m in owners and owners[m] != j else int(j)
-    for m, j in owners.items():
-        if j >= 0:
-            unary[(cidx == m) & (np.arange(cidx.shape[0])[:, None] != j)] = np.inf
+    held, count = np.unique(cidx[strong], return_counts=True)
+    owned = held[count == 1]
+    unary[np.isin(cidx, owned) & ~strong] = np.inf
 
 
 def _set_head(
