@@ -336,7 +336,7 @@ def main(argv: list[str] | None = None) -> None:
                     flush=True,
                 )
             gap = rows["service"]["p99"] - rows["relay"]["p99"]
-            print(f"| | | *service p99 − relay p99* | | {gap:+.3f} | | | | |", flush=True)
+            print(f"| | | *service p99 - relay p99* | | {gap:+.3f} | | | | |", flush=True)
 
 
 if __name__ == "__main__":
