@@ -245,7 +245,7 @@ def _send(udp_port: int, rate: float, seconds: float) -> dict[int, float]:
 
 
 def _measure(system: str, rate: float, n_clients: int, seconds: float) -> dict[str, float]:
-    import psutil
+    import psutil  # type: ignore[import-untyped]
 
     ctx = mp.get_context("spawn")
     sut_conn, child = ctx.Pipe()

@@ -289,3 +289,20 @@ async def test_shutdown_sends_close_1001() -> None:
         await ws.recv()
     assert info.value.rcvd is not None
     assert info.value.rcvd.code == 1001
+
+
+async def test_multicast_group_on_loopback() -> None:
+    import socket
+
+    group = "239.255.42.99"
+    async with running_service(udp=f"{group}:0", interface="127.0.0.1") as svc:
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton("127.0.0.1"))
+        sender.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        async with connect(svc.web.ws_url) as ws:
+            await recv_json(ws)
+            for fr in range(1, 6):
+                sender.sendto(make_datagram(fr), (group, svc.udp_address[1]))
+                await asyncio.sleep(0.01)
+            assert (await next_frame(ws))["frame"] >= 1
+        sender.close()
