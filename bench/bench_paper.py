@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from replay.stream import Take
 from service.evaluation import LabelScore, labels_from_result
 from service.tracking.anthropometry import SegmentLengths, with_tolerances
 from service.tracking.init import reference_lengths
@@ -37,13 +38,13 @@ RATE = 60.0
 
 
 # -- data -----------------------------------------------------------------------------------
-def synth_take(scenario: str, seed: int, duration: float) -> object:
+def synth_take(scenario: str, seed: int, duration: float) -> Take:
     from replay.synth import generate
 
     return generate(scenario, duration=duration, rate=RATE, seed=seed, place="random")
 
 
-def real_take(name: str, seed: int, *, distractors: bool) -> object | None:
+def real_take(name: str, seed: int, *, distractors: bool) -> Take | None:
     path = DATA / f"{name}.c3d"
     if not path.is_file():
         return None
@@ -57,21 +58,21 @@ def real_take(name: str, seed: int, *, distractors: bool) -> object | None:
 
 
 def frame_of(
-    take: object, k: int, sk: Skeleton, rng: np.random.Generator
+    take: Take, k: int, sk: Skeleton, rng: np.random.Generator
 ) -> tuple[FrameInput, dict[int, str], list[int], NDArray[np.int64]]:
     """Frame k of a Take as tracker input with shuffled marker order, plus its truth.
 
     Returns (input, labels marker id -> joint, ghost ids, (J,) true marker row per joint).
     """
-    markers = take.markers[k]  # type: ignore[attr-defined]
-    labels = take.labels  # type: ignore[attr-defined]
+    markers = take.markers[k]
+    labels = take.labels
     visible = np.flatnonzero(np.all(np.isfinite(markers), axis=1))
     order = visible[rng.permutation(len(visible))]
     ids = order.astype(np.int64)  # the slot is the marker id
-    pos = take.body_positions[k]  # type: ignore[attr-defined]
-    rot = take.body_rotations[k]  # type: ignore[attr-defined]
+    pos = take.body_positions[k]
+    rot = take.body_rotations[k]
     body_ok = np.all(np.isfinite(pos), axis=1)
-    bids = np.asarray(take.body_ids, np.int64)[body_ok]  # type: ignore[attr-defined]
+    bids = np.asarray(take.body_ids, np.int64)[body_ok]
     frame = FrameInput(k, k / RATE, ids, markers[order], bids, pos[body_ok], rot[body_ok])
     truth = {int(s): labels[s] for s in order if labels[s] in sk.joints}
     ghosts = [int(s) for s in order if labels[s] not in sk.joints]
@@ -82,24 +83,24 @@ def frame_of(
     return frame, truth, ghosts, rows
 
 
-def measured_lengths(take: object, sk: Skeleton) -> SegmentLengths:
+def measured_lengths(take: Take, sk: Skeleton) -> SegmentLengths:
     """The subject's own segment lengths (median over the take): a tape measure's answer."""
-    labels = take.labels  # type: ignore[attr-defined]
+    labels = take.labels
     slot = {lab: i for i, lab in enumerate(labels) if lab is not None}
-    head = take.body_positions[:, 0]  # type: ignore[attr-defined]
+    head = take.body_positions[:, 0]
     out = []
     for p, c in sk.segments:
-        a = head if p == sk.head else take.markers[:, slot[sk.joints[p]]]  # type: ignore[attr-defined]
-        b = take.markers[:, slot[sk.joints[c]]]  # type: ignore[attr-defined]
+        a = head if p == sk.head else take.markers[:, slot[sk.joints[p]]]
+        b = take.markers[:, slot[sk.joints[c]]]
         out.append(float(np.nanmedian(np.linalg.norm(a - b, axis=1))))
     return with_tolerances(sk, np.array(out))
 
 
-def sampled_frames(take: object, n: int, rng: np.random.Generator) -> Iterator[int]:
+def sampled_frames(take: Take, n: int, rng: np.random.Generator) -> Iterator[int]:
     """n random frames where the head and every joint marker are visible."""
-    markers = take.markers  # type: ignore[attr-defined]
-    ok = np.all(np.isfinite(take.body_positions[:, 0]), axis=1)  # type: ignore[attr-defined]
-    joint_slots = [i for i, lab in enumerate(take.labels) if lab is not None]  # type: ignore[attr-defined]
+    markers = take.markers
+    ok = np.all(np.isfinite(take.body_positions[:, 0]), axis=1)
+    joint_slots = [i for i, lab in enumerate(take.labels) if lab is not None]
     ok &= np.all(np.isfinite(markers[:, joint_slots, 0]), axis=1)
     pool = np.flatnonzero(ok)
     yield from rng.choice(pool, size=min(n, len(pool)), replace=False).tolist()
@@ -129,10 +130,10 @@ def bench_pca() -> None:
     for name, first in (("hdm05_bd_05-01_01", 0),):
         ok = total = 0
         for seed in range(100):
-            take = real_take(name, seed, distractors=False)
-            if take is None:
+            real = real_take(name, seed, distractors=False)
+            if real is None:
                 break
-            frame, _, _, rows = frame_of(take, first, sk17, rng)
+            frame, _, _, rows = frame_of(real, first, sk17, rng)
             pca = PcaInitializer(sk17).fit(
                 frame.markers, frame.body_positions[0], frame.body_rotations[0]
             )
@@ -190,16 +191,17 @@ def bench_tree(tree_ms: list[float]) -> None:
     print("|---|---|---|---|---|---|---|")
     sk19, sk17 = load_skeleton("paper-19"), load_skeleton("paper-17")
     rng = np.random.default_rng(1)
-    groups: list[tuple[str, Skeleton, list[object]]] = []
+    groups: list[tuple[str, Skeleton, list[Take]]] = []
     synth = [synth_take(sc, seed, 12.0) for seed, sc in enumerate(SYNTH_POSES)]
     groups.append(("synthetic (8 motions)", sk19, synth))
     for distractors in (False, True):
-        takes = [real_take(name, 7, distractors=distractors) for name in REAL]
-        if any(t is None for t in takes):
+        maybe = [real_take(name, 7, distractors=distractors) for name in REAL]
+        takes = [t for t in maybe if t is not None]
+        if len(takes) < len(maybe):
             print("| real captures | skipped: ../shared/data absent | | | | | |")
             break
         label = "real (4 captures), " + ("+ distractors" if distractors else "paper markers")
-        groups.append((label, sk17, takes))  # type: ignore[arg-type]
+        groups.append((label, sk17, takes))
     for label, sk, takes in groups:
         items = []
         per = (40 if "distractors" in label else 150) // len(takes) + 1
@@ -220,7 +222,7 @@ def bench_tree(tree_ms: list[float]) -> None:
 
 # -- 6.3 SOM ----------------------------------------------------------------------------------
 def _track(
-    take: object, sk: Skeleton, *, hide: NDArray[np.bool_] | None = None, seed: int = 0
+    take: Take, sk: Skeleton, *, hide: NDArray[np.bool_] | None = None, seed: int = 0
 ) -> tuple[LabelScore, list[LabelScore], list[float], dict[str, int]]:
     """Cold-start tracking of a whole take; hide (T, M) marks extra marker slots to drop."""
     tracker = PaperTracker(sk, rate_hz=RATE)
@@ -229,11 +231,11 @@ def _track(
     rng = np.random.default_rng(seed)
     times: list[float] = []
     inits: dict[str, int] = {}
-    markers = take.markers  # type: ignore[attr-defined]
+    markers = take.markers
     if hide is not None:
         markers = markers.copy()
         markers[hide] = np.nan
-        take = dataclasses.replace(take, markers=markers)  # type: ignore[type-var]
+        take = dataclasses.replace(take, markers=markers)
     for k in range(len(markers)):
         frame, truth, ghosts, _ = frame_of(take, k, sk, rng)
         t0 = time.perf_counter()
@@ -248,17 +250,17 @@ def _track(
     return score, thirds, times, inits
 
 
-def _one_marker_hidden(take: object, joint: str, start: float, seconds: float) -> NDArray[np.bool_]:
-    labels = take.labels  # type: ignore[attr-defined]
-    hide = np.zeros(take.markers.shape[:2], bool)  # type: ignore[attr-defined]
+def _one_marker_hidden(take: Take, joint: str, start: float, seconds: float) -> NDArray[np.bool_]:
+    labels = take.labels
+    hide = np.zeros(take.markers.shape[:2], bool)
     a, b = round(start * RATE), round((start + seconds) * RATE)
     hide[a:b, labels.index(joint)] = True
     return hide
 
 
-def _arm_hidden(take: object, side: str, start: float, seconds: float) -> NDArray[np.bool_]:
-    labels = take.labels  # type: ignore[attr-defined]
-    hide = np.zeros(take.markers.shape[:2], bool)  # type: ignore[attr-defined]
+def _arm_hidden(take: Take, side: str, start: float, seconds: float) -> NDArray[np.bool_]:
+    labels = take.labels
+    hide = np.zeros(take.markers.shape[:2], bool)
     a, b = round(start * RATE), round((start + seconds) * RATE)
     for part in ("shoulder", "elbow", "wrist", "hand", "tip"):
         if f"{side}_{part}" in labels:
@@ -283,7 +285,7 @@ def bench_som(all_times: list[float]) -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     sk19, sk17 = load_skeleton("paper-19"), load_skeleton("paper-17")
-    rows: list[tuple[str, str, object, Skeleton, NDArray[np.bool_] | None]] = []
+    rows: list[tuple[str, str, Take | None, Skeleton, NDArray[np.bool_] | None]] = []
     for scenario in ("tpose", "walk", "reach"):
         take = synth_take(scenario, 3, 20.0)
         rows.append((f"synth:{scenario}", "clean", take, sk19, None))
@@ -307,11 +309,12 @@ def bench_som(all_times: list[float]) -> None:
         )
     )
     for name in REAL:
-        take = real_take(name, 5, distractors=False)
-        if take is None:
+        real = real_take(name, 5, distractors=False)
+        if real is None:
             rows.append((name, "skipped: ../shared/data absent", None, sk17, None))
             continue
-        dur = len(take.t) / RATE  # type: ignore[attr-defined]
+        take = real
+        dur = len(take.t) / RATE
         rows.append((name, "clean, paper markers", take, sk17, None))
         rows.append(
             (
@@ -334,10 +337,11 @@ def bench_som(all_times: list[float]) -> None:
     hdm = real_take("hdm05_bd_05-01_01", 5, distractors=True)
     if hdm is not None:
         rows.append(("hdm05_bd_05-01_01", "clean + distractors", hdm, sk17, None))
-    for data, cond, take, sk, hide in rows:
-        if take is None:
+    for data, cond, maybe_take, sk, hide in rows:
+        if maybe_take is None:
             print(f"| {data} | {cond} | | | | | | |")
             continue
+        take = maybe_take
         score, score_thirds, times, inits = _track(take, sk, hide=hide)
         all_times.extend(times)
         s = score.summary()
@@ -369,7 +373,7 @@ def bench_speed(tree_ms: list[float]) -> None:
     sk = load_skeleton("paper-19")
     take = synth_take("walk", 11, 30.0)
     rng = np.random.default_rng(0)
-    frames = [frame_of(take, k, sk, rng)[0] for k in range(len(take.t))]  # type: ignore[attr-defined]
+    frames = [frame_of(take, k, sk, rng)[0] for k in range(len(take.t))]
     for backend in ("numba", "numpy"):
         tracker = PaperTracker(sk, rate_hz=RATE)
         tracker.update(frames[0])

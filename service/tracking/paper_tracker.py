@@ -159,7 +159,11 @@ class PaperTracker:
                 pos, rot = heads[body_id]
                 mine = valid[owner == body_id]
                 try:
-                    res, again = self._step(subject, markers[mine], mine, pos, rot, info)
+                    subject.absent_frames = 0
+                    if subject.state == SubjectState.TRACKING:
+                        res, again = self._track(subject, markers[mine], mine, pos), 0
+                    else:
+                        res, again = self._initialize(subject, markers[mine], mine, pos, rot, info)
                 except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
                     info[f"error:body-{body_id}"] = str(exc)
                     subject.state = SubjectState.LOST
@@ -205,20 +209,6 @@ class PaperTracker:
                 dist[:, k] = np.linalg.norm(markers[:, :2] - heads[body_id][0][:2], axis=1)
         owner: IntArray = np.asarray(ids, np.int64)[np.argmin(dist, axis=1)]
         return owner
-
-    def _step(
-        self,
-        subject: _Subject,
-        markers: FloatArray,
-        index: IntArray,
-        head_pos: FloatArray,
-        head_rot: FloatArray,
-        info: dict[str, object],
-    ) -> tuple[SubjectResult, int]:
-        subject.absent_frames = 0
-        if subject.state != SubjectState.TRACKING:
-            return self._initialize(subject, markers, index, head_pos, head_rot, info)
-        return self._track(subject, markers, index, head_pos), 0
 
     def _initialize(
         self,

@@ -202,3 +202,18 @@ def test_reset_and_bad_options(tpose: Pose, paper19: Skeleton) -> None:
         PaperTracker(paper19, rate_hz=-1)
     with pytest.raises(ValueError, match="epsilon must be in"):
         PaperTracker(paper19, epsilon=2.0)
+
+
+def test_numerical_failure_is_reported_not_raised(
+    tpose: Pose, paper19: Skeleton, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import service.tracking.paper_tracker as module
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise np.linalg.LinAlgError("SVD did not converge")
+
+    monkeypatch.setattr(module, "initialize", broken)
+    res = PaperTracker(paper19).update(_frame(0, tpose))
+    assert res.subjects[0].state == SubjectState.LOST
+    assert res.info == {"error:body-7": "SVD did not converge"}
+    assert res.unlabeled.size == len(tpose.markers)
