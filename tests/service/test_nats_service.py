@@ -18,12 +18,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import pytest
 from test_nats import NatsServer, running_nats_server
 from websockets.asyncio.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "browser"))
-from harness import live_demo, somtrack_executable
+from harness import ROOT, live_demo, somtrack_executable
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -131,6 +132,9 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
             assert len(common) >= 10, (len(direct), len(relayed))
             for n in common:  # same frames; latency_ms is per client on the direct path
                 assert without_latency(relayed[n]) == without_latency(direct[n])
+            schema = json.loads((ROOT / "service/schema/v1.json").read_text())
+            for msg in relayed.values():  # and valid schema-v1 frames for client authors
+                jsonschema.validate(msg, schema)
 
             # NATS goes away: the service keeps serving its own clients and counts the loss
             nats_server.stop()
