@@ -308,6 +308,28 @@ def bench_som(all_times: list[float]) -> None:
             None,
         )
     )
+    rows.append(
+        (
+            "synth:dropouts",
+            "walk, 0.05-0.5 s dropouts of every marker",
+            synth_take("dropouts", 3, 20.0),
+            sk19,
+            None,
+        )
+    )
+    rows.append(
+        ("synth:ghosts", "walk, 0-3 ghosts a frame", synth_take("ghosts", 3, 20.0), sk19, None)
+    )
+    rolling = real_take("numediart_03_rolling", 5, distractors=False)
+    rows.append(
+        (
+            "numediart_03_rolling",
+            "real gaps (23 % missing), rolling on the floor",
+            rolling,
+            sk19,
+            None,
+        )
+    )
     for name in REAL:
         real = real_take(name, 5, distractors=False)
         if real is None:
