@@ -671,7 +671,7 @@ def crowded(items: Sequence[ReplayItem], extra: int, *, seed: int = 0) -> list[R
     out = []
     for item in items:
         pos = np.round(base + rng.normal(0.0, 2.0, base.shape), 3).tolist()
-        strays = tuple(Marker(100_000 + k, 1.0, tuple(p)) for k, p in enumerate(pos))  # type: ignore[arg-type]
+        strays = tuple(Marker(100_000 + k, 1.0, (p[0], p[1], p[2])) for k, p in enumerate(pos))
         frame = dataclasses.replace(item.frame, markers=item.frame.markers + strays)
         out.append(dataclasses.replace(item, datagram=format_frame(frame), frame=frame))
     return out
@@ -709,34 +709,87 @@ class Sampler:
                 await self._task
 
 
+@dataclass
+class Streamer:
+    """Sends ``items`` round and round at ``rate`` Hz until stopped, as a controller that runs
+    on (counters keep rising across rounds), optionally through a fault injector.
+
+    ``sent_at`` maps each frame number to its send time (perf counter) for end-to-end latency
+    (kept for the last ``keep`` frames); ``shadow`` sees every datagram in wire order.
+    """
+
+    items: Sequence[ReplayItem]
+    target: tuple[str, int]
+    rate: float
+    faults: str | None = None
+    seed: int = 0
+    keep: int = 100_000
+    sent: int = 0
+    foreign: int = 0
+    frames: int = 0
+    late: int = 0
+    sent_at: dict[int, float] = field(default_factory=dict)
+    shadow: Receiver = field(default_factory=Receiver)
+    injector: FaultInjector | None = None
+    stop: asyncio.Event = field(default_factory=asyncio.Event)
+    offset: int = 0  # added to every frame counter
+    use_shadow: bool = True  # off for overload runs: the shadow costs the sender ~0.1 ms a frame
+    faulty: set[int] = field(default_factory=set)  # frames not sent once, intact, in order
+
+    async def run(self, seconds: float | None = None) -> Streamer:
+        spec = parse_faults(self.faults)
+        self.injector = FaultInjector(spec, seed=self.seed) if spec.active else None
+        main, foreign = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+        main.bind((LOCALHOST, 0))
+        foreign.bind((LOCALHOST, 0))
+        n = len(self.items)
+        span = self.items[-1].timestamp - self.items[0].timestamp + 1 / self.rate
+        t0 = time.perf_counter()
+        end = None if seconds is None else t0 + seconds
+        k = 0
+        try:
+            while not self.stop.is_set() and (end is None or time.perf_counter() < end):
+                delay = t0 + k / self.rate - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+                elif delay < -0.005:
+                    self.late += 1
+                    if k % 64 == 0:
+                        await asyncio.sleep(0)
+                item, rounds = self.items[k % n], k // n
+                data = item.datagram
+                number = item.frame.frame + rounds * n + self.offset
+                if number != item.frame.frame:  # a new counter: rewrite the fr line only
+                    data = b"fr %d" % number + data[data.index(b"\r\n") :]
+                t = item.timestamp + rounds * span
+                sends = self.injector.plan(data, t) if self.injector else [Send(data)]
+                if [x.data for x in sends if not x.foreign] != [data]:
+                    self.faulty.add(number)
+                for s in sends:
+                    with contextlib.suppress(OSError):
+                        (foreign if s.foreign else main).sendto(s.data, self.target)
+                    if self.use_shadow:
+                        self.shadow.feed(s.data)
+                    self.foreign += s.foreign
+                    self.sent += not s.foreign
+                self.sent_at[number] = time.perf_counter()
+                if len(self.sent_at) > self.keep:
+                    del self.sent_at[number - self.keep]
+                k += 1
+                self.frames = k
+        finally:
+            main.close()
+            foreign.close()
+        return self
+
+
 async def stream_forever(
     items: Sequence[ReplayItem], target: tuple[str, int], rate: float, stop: asyncio.Event
 ) -> int:
-    """Send ``items`` round and round at ``rate`` Hz until ``stop`` (counters keep rising, as
-    from a controller that runs on). Returns the datagrams sent."""
-    import dataclasses
-
-    from protocol import format_frame
-
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind((LOCALHOST, 0))
-    t0, k, n = time.perf_counter(), 0, len(items)
-    try:
-        while not stop.is_set():
-            delay = t0 + k / rate - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            item = items[k % n]
-            data = item.datagram
-            if k >= n:
-                frame = dataclasses.replace(item.frame, frame=item.frame.frame + (k // n) * n)
-                data = format_frame(frame)
-            with contextlib.suppress(OSError):
-                sock.sendto(data, target)
-            k += 1
-    finally:
-        sock.close()
-    return k
+    """Send ``items`` round and round at ``rate`` Hz until ``stop``; returns datagrams sent."""
+    streamer = Streamer(items, target, rate, stop=stop)
+    await streamer.run()
+    return streamer.sent
 
 
 async def first_tracking_frame(ws_url: str, within: float = 20.0) -> tuple[float, dict[str, Any]]:

@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 async def test_kill_9_then_restart_tracks_again(tmp_path) -> None:
     items = synth_items("walk", rate=120.0, seed=13, count=1200)
-    truth = {i.frame.frame: i.truth for i in items}
+    truth = [i.truth for i in items]  # the stream loops: frame f is items[(f - 1) % n]
     first = ServiceProcess(log_path=tmp_path / "first.log")
     first.start()
     stop = asyncio.Event()
@@ -54,5 +54,5 @@ async def test_kill_9_then_restart_tracks_again(tmp_path) -> None:
     assert after["frame"] > before["frame"]
     assert doc["status"] == "ok"
     assert doc["source"]["alive"] is True
-    assert label_accuracy(after, truth[after["frame"]]) >= 0.95
+    assert label_accuracy(after, truth[(after["frame"] - 1) % len(items)]) >= 0.95
     assert code == 0  # the restarted one shuts down cleanly on SIGTERM
