@@ -38,6 +38,7 @@ from service.tracking.som import (
     match_nearest,
     pairwise_sq_distances,
     restore_lengths,
+    warm_up,
 )
 from service.tracking.types import (
     FrameInput,
@@ -121,6 +122,7 @@ class PaperTracker:
         self.constraints = constraints
         self.stimulus_gate = stimulus_gate
         self._new_som().fit(np.zeros((skeleton.n_joints, 3)))  # validates the SOM parameters
+        warm_up()  # the compiled SOM kernel loads at construction, not on the first frame
         self.reset()
 
     def reset(self) -> None:

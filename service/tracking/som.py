@@ -265,10 +265,25 @@ _KERNEL: list[Callable[..., Any]] = []
 
 
 def _compiled_kernel() -> Callable[..., Any]:
-    """The numba-compiled ``_adapt_kernel`` (compiled on first use, cached on disk)."""
+    """The numba-compiled ``_adapt_kernel``, compiled (or loaded from numba's disk cache) once.
+
+    Where no cache directory is writable (a read-only install) it compiles without caching.
+    """
     if not _KERNEL:
-        _KERNEL.append(numba.njit(cache=True, nogil=True)(_adapt_kernel))
+        args = (np.zeros((2, 3)), np.ones((1, 3)), np.zeros(2, np.bool_), 0.5, 0.05, 1e-4, 1, 0.5)
+        try:
+            kernel = numba.njit(cache=True, nogil=True)(_adapt_kernel)
+            kernel(*args)
+        except (RuntimeError, OSError):  # pragma: no cover - depends on the install
+            kernel = numba.njit(cache=False, nogil=True)(_adapt_kernel)
+            kernel(*args)
+        _KERNEL.append(kernel)
     return _KERNEL[0]
+
+
+def warm_up() -> None:
+    """Compile or load the numba kernel now, so the first tracked frame does not pay for it."""
+    _compiled_kernel()
 
 
 def match_nearest(positions: FloatArray, markers: FloatArray, gate: float) -> IntArray:
