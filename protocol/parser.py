@@ -84,7 +84,9 @@ _U32 = 0xFFFFFFFF
 #: the calibrated counts size vectors (``padded_bodies``), so they must stay small.
 MAX_COUNT = 0xFFFF
 
-_BLOCK = re.compile(r"\[([^\[\]]*)\]")
+# A block runs from a "[" to the next "]", as the SDK's strchr() finds it (a stray "[" inside
+# stays in the block and fails its number conversion, as in the SDK).
+_BLOCK = re.compile(r"\[([^\]]*)\]")
 # Values per block of one item in DTrack's canonical layout (what the SDK reads, no extras).
 _LAYOUT_3D = (2, 3)
 _LAYOUT_6D = (2, 6, 9)

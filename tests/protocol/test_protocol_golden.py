@@ -46,9 +46,11 @@ def sdk_view(f: Frame) -> str:
     out += [
         f" fs {s.id} q={s.quality:.3f} nbt={len(s.buttons)} njoy={len(s.joystick)}"
         f" bt={''.join('1' if b else '0' for b in s.buttons)}"
-        f" joy={' '.join(f'{j:.2f}' for j in s.joystick)} "
+        f" joy={''.join(f'{j:.2f} ' for j in s.joystick)}"
         for s in f.flysticks
     ]
+    # 6df2 sizes the SDK's vector to Ncal; entries not listed stay zero
+    out += [" fs 0 q=0.000 nbt=0 njoy=0 bt= joy="] * (nfly - len(f.flysticks))
     nref = f.calibrated_measurement_references or 0
     hand_ids = max((h.id + 1 for h in f.hands), default=0)
     nhand = f.calibrated_hands if f.calibrated_hands is not None else hand_ids

@@ -361,6 +361,16 @@ def test_malformed_line_strict_and_lenient(data: str, error: type[LineError], ki
         assert [m.id for m in result.frame.markers] == [5]
 
 
+def test_stray_bracket_inside_a_block_is_rejected_like_the_sdk() -> None:
+    # The SDK's block runs from "[" to the next "]"; "0.[00" then fails its conversion.
+    # (Found by a differential run against the SDK: taking the inner "[" as the block start
+    # accepted this with other values.)
+    with pytest.raises(NumberError):
+        parse("3d 2 [1 1.0][0.[00 0.0 0.0] [2 1.0][1 2 3]")
+    with pytest.raises(NumberError):
+        parse("3d 1 [1 1.0][[5 1.0 2.0 3.0]")
+
+
 def test_error_carries_column_of_offending_token() -> None:
     with pytest.raises(NumberError) as info:
         parse_datagram(b"fr 1\r\n3d 1 [1 1.0][1 x 3]")
