@@ -32,7 +32,7 @@ import numpy as np
 
 RATES = (50.0, 300.0)
 CLIENTS = (1, 50)
-SYSTEMS = ("relay", "service", "robust")
+SYSTEMS = ("relay", "service", "service-inline", "robust")
 WARMUP_S = 1.0
 _FRAME = re.compile(rb'"frame":(\d+)')
 _LAT = re.compile(rb'"latency_ms":([0-9.]+)')
@@ -91,12 +91,29 @@ async def _run_service(kind: str, rate: float, conn: Any) -> None:
         },
         environ={},
     )
-    tracker = (
-        PassThroughTracker(load_skeleton(settings.skeleton)) if kind.startswith("service") else None
-    )
-    async with Service(settings, tracker=tracker) as svc:  # type: ignore[arg-type]
+    skeleton = load_skeleton(settings.skeleton)
+    tracker: Any = PassThroughTracker(skeleton)
+    if kind == "robust":
+        tracker = _warm_tracker(skeleton, rate)
+    async with Service(settings, tracker=tracker) as svc:
         conn.send((svc.udp_address[1], svc.web.port))
         await asyncio.to_thread(conn.recv)  # until the driver says stop
+
+
+def _warm_tracker(skeleton: Any, rate: float) -> Any:
+    """The default tracker, run over 2 s of frames first: its numba compilation (seconds on a
+    busy machine) would otherwise fall into the measured window."""
+    from replay.sources import open_source
+    from service.messages import frame_to_input
+    from service.tracking.factory import default_kind, make_tracker
+
+    tracker = make_tracker(default_kind(), skeleton, rate_hz=rate)
+    for i, item in enumerate(open_source("synth:walk", rate=rate)):
+        if i >= 2 * rate:
+            break
+        tracker.update(frame_to_input(item.frame))
+    tracker.reset()
+    return tracker
 
 
 async def _run_relay(conn: Any) -> None:
@@ -310,8 +327,8 @@ def _pct(values: list[float], q: float) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="bench_latency")
-    parser.add_argument("--seconds", type=float, default=3.5, help="measured seconds per run")
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    parser.add_argument("--seconds", type=float, default=3.0, help="measured seconds per run")
+    args = parser.parse_args([] if argv is None else argv)
     import os
 
     print("## Latency: datagram receipt -> WebSocket send (somtrack serve vs a bare relay)\n")
@@ -319,7 +336,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"load average before the run: {load} (other work on the machine skews p99)\n")
     print(
         f"synth:walk (1 subject, 18 markers), {args.seconds:g} s per run after {WARMUP_S:g} s "
-        "warm-up; service = pass-through tracker, robust = the default tracker.\n"
+        "warm-up; service = pass-through tracker (tracker thread), service-inline = the same "
+        "run on the event loop, robust = the default tracker (thread).\n"
     )
     print(
         "| rate | clients | system | service p50 ms | service p99 ms | client p50 ms "
@@ -340,4 +358,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
