@@ -32,7 +32,8 @@ synthetic subject with ground truth (--list names them).
 
 FAULTS_HELP = (
     "inject faults, comma-separated KIND=VALUE: loss, dup, reorder, truncate, corrupt, junk "
-    "(probabilities per frame), jitter_ms=MS, burst=P:FRAMES, pause=EVERY_S:SECONDS; e.g. "
+    "(probabilities per frame), jitter_ms=MS, burst=P:FRAMES, pause=EVERY_S:SECONDS, "
+    "ratejump=EVERY_S:N (every other period only each N-th frame); e.g. "
     "loss=0.1,dup=0.02,jitter_ms=2. Counts are printed at the end"
 )
 

@@ -10,6 +10,8 @@ Kinds (each frame draws independently, in this order):
 =============  ==============================================================================
 ``pause=E:D``  every ``E`` s of source time, withhold ``D`` s of frames (the controller's output
                stops and resumes; ``fr`` jumps afterwards)
+``ratejump=E:N`` in every other ``E`` s of source time only every ``N``-th frame goes out, as
+               with a reduced output divisor: the rate drops to 1/N and ``fr`` steps by N
 ``burst=P:N``  with probability ``P`` a frame starts a burst loss of ``N`` frames
 ``loss=P``     drop the frame
 ``truncate=P`` cut the datagram at a random byte (it is still sent)
@@ -52,6 +54,7 @@ class FaultSpec:
     jitter_ms: float = 0.0
     burst: tuple[float, int] = (0.0, 0)
     pause: tuple[float, float] = (0.0, 0.0)
+    ratejump: tuple[float, int] = (0.0, 1)
 
     @property
     def active(self) -> bool:
@@ -59,7 +62,10 @@ class FaultSpec:
 
 
 def parse_faults(text: str | None) -> FaultSpec:
-    """``"loss=0.1,dup=0.02,burst=0.01:20,pause=10:2"`` -> FaultSpec. Raises FaultSpecError."""
+    """``"loss=0.1,dup=0.02,burst=0.01:20,pause=10:2,ratejump=5:2"`` -> FaultSpec.
+
+    Raises FaultSpecError (one line, naming the bad item).
+    """
     if not text:
         return FaultSpec()
     names = {f.name for f in fields(FaultSpec)}
@@ -89,6 +95,12 @@ def _value(key: str, value: str) -> object:
         if not (e > d > 0):
             raise ValueError("pause=EVERY:SECONDS needs EVERY > SECONDS > 0")
         return (e, d)
+    if key == "ratejump":
+        every, _, n = value.partition(":")
+        e, divisor = float(every), int(n or "2")
+        if not (e > 0 and divisor >= 2):
+            raise ValueError("ratejump=EVERY_S:N needs EVERY_S > 0 and N >= 2")
+        return (e, divisor)
     if key == "jitter_ms":
         j = float(value)
         if not 0 <= j < 1000:
@@ -168,6 +180,10 @@ class FaultInjector:
         every, length = s.pause
         if every and (t % every) >= every - length:
             self.stats["paused"] += 1
+            return True
+        every, divisor = s.ratejump
+        if every and int(t // every) % 2 == 1 and (self.stats["frames"] - 1) % divisor:
+            self.stats["divided"] += 1
             return True
         if self._burst_left:
             self._burst_left -= 1

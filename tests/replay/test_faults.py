@@ -98,3 +98,16 @@ def test_jitter_delays_within_bound_and_is_seeded() -> None:
     assert min(da) >= 0
     assert max(da) <= 0.002
     assert 0.0009 < sum(da) / len(da) < 0.0011
+
+
+def test_ratejump_sends_every_nth_frame_in_alternate_periods() -> None:
+    inj = FaultInjector(parse_faults("ratejump=2:3"), seed=0)
+    kept = [k for k in range(800) if inj.plan(f"fr {k}".encode(), k / 100)]
+    assert kept[:200] == list(range(200))  # 0-2 s: full rate
+    slow = [k for k in kept if 200 <= k < 400]
+    assert slow == [k for k in range(200, 400) if k % 3 == 0]  # 2-4 s: every 3rd frame
+    assert [k for k in kept if 400 <= k < 600] == list(range(400, 600))  # 4-6 s: full again
+    assert inj.stats["divided"] == 800 - len(kept) == 2 * (200 - 67)
+
+    with pytest.raises(FaultSpecError, match="N >= 2"):
+        parse_faults("ratejump=2:1")
