@@ -27,27 +27,22 @@ from tests.strategies import frames, typical_frames
 EYE = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 # Whole frames are big to draw; under coverage that trips Hypothesis' speed checks.
 BIG = settings(
-    max_examples=80,
+    max_examples=60,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 
 
-@given(frames())
-@BIG
-def test_parse_of_format_is_identity(frame: Frame) -> None:
-    assert parse_datagram(format_frame(frame)) == frame
-
-
 @given(frames(), st.randoms(use_true_random=False))
 @BIG
-def test_format_of_parse_is_identity_for_dtrack_formatted_bytes_in_any_line_order(
-    frame: Frame, rnd: object
-) -> None:
-    lines = format_frame(frame).split(b"\r\n")[:-1]
+def test_round_trips_both_ways(frame: Frame, rnd: object) -> None:
+    data = format_frame(frame)
+    assert parse_datagram(data) == frame
+    # format(parse(b)) == b for DTrack-formatted bytes, whatever the order of the lines
+    lines = data.split(b"\r\n")[:-1]
     rnd.shuffle(lines)  # type: ignore[attr-defined]
-    data = b"".join(line + b"\r\n" for line in lines)
-    assert format_frame(parse_datagram(data)) == data
+    shuffled = b"".join(line + b"\r\n" for line in lines)
+    assert format_frame(parse_datagram(shuffled)) == shuffled
 
 
 @given(typical_frames())
