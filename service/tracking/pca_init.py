@@ -136,9 +136,9 @@ class PcaInitializer:
     """Paper 4.2 as an estimator: ``PcaInitializer(skeleton).fit(markers, head_pos, head_rot)``.
 
     Learned: ``axes_`` (3, 3) body axes, ``initial_pose_`` (J, 3) mm the scaled reference pose,
-    ``positions_`` (J, 3) mm after SOM training (``som``, default the gentle ``TRAINING_EPSILON`` rates,
-    ``train_iterations`` passes), ``marker_index_`` (J,) int (-1 for the head and
-    unassigned joints), ``cost_`` mean joint-to-marker distance (mm) of the assignment.
+    ``positions_`` (J, 3) mm after SOM training (``som``, default the gentle
+    ``TRAINING_EPSILON`` rates, ``train_iterations`` passes), ``marker_index_`` (J,) int (-1 for
+    the head and unassigned joints), ``cost_`` mean joint-to-marker distance (mm) of the assignment.
     """
 
     def __init__(
