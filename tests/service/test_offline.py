@@ -201,3 +201,60 @@ def test_progress_bar_only_on_a_terminal() -> None:
     assert "100.0 %  1 frames" in tty.getvalue()
     assert "label [" in tty.getvalue()
     assert pipe.getvalue() == ""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "init", "labels_correct"),
+    [("hdm05_bd_05-01_01", "pca", 0.99), ("cmu_85_02", "tree", 0.9)],
+)
+def test_label_real_capture_with_the_papers_markers(
+    name: str,
+    init: str,
+    labels_correct: float,
+    shared_data: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """The paper's setup (only the skeleton's markers): a T-pose start (hdm05) goes to PCA and
+    is labeled completely; an arms-down start (cmu_85_02) goes to the tree, right at frame 0."""
+    import replay
+
+    vicon = Path(replay.__file__).parent / "maps" / "vicon.toml"
+    text = vicon.read_text()
+    only_joints = tmp_path / "vicon-joints.toml"
+    only_joints.write_text(
+        text[: text.index("[extras]")] + "[extras]\nmarkers = []\nfragments = false\n"
+    )
+    rec, truth = _record(
+        str(shared_data / f"{name}.c3d"),
+        tmp_path,
+        1.0,
+        rate=60.0,
+        place="random",
+        seed=1,
+        map_path=only_joints,
+    )
+    out = tmp_path / "out.jsonl"
+    assert (
+        main(["label", str(rec), "--skeleton", "paper-17", "--tracker", "paper", "--out", str(out)])
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["eval", str(out), str(truth), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["ghost_appearances"] == 0
+    assert metrics["first_fully_correct"] == 0
+    assert metrics["labels_correct"] >= labels_correct
+    # and the auto policy chose the initializer the start pose calls for
+    from protocol import parse_datagram
+    from protocol.recording import iter_datagrams
+    from service.messages import frame_to_input
+    from service.tracking.init import initialize
+    from service.tracking.skeleton import load_skeleton
+
+    first = frame_to_input(parse_datagram(next(iter(iter_datagrams(rec)))))
+    got = initialize(
+        load_skeleton("paper-17"), first.markers, first.body_positions[0], first.body_rotations[0]
+    )
+    assert got.method == init
