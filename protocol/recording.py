@@ -55,11 +55,12 @@ def iter_datagrams(path: StrPath, *, chunk_size: int = CHUNK_SIZE) -> Iterator[b
     more than :data:`MAX_PENDING` bytes without a datagram start; ``OSError`` as ``open``.
     """
     with open(path, "rb") as f:
-        pending = b""
+        head = f.read(3)
+        if head and head != b"fr ":
+            raise RecordingError(f"{path}: not a DTrack recording (no 'fr' line at start)")
+        pending = head
         offset = 0  # file offset of pending[0]
         while chunk := f.read(chunk_size):
-            if not pending and offset == 0 and not chunk.startswith(b"fr "[: len(chunk)]):
-                raise RecordingError(f"{path}: not a DTrack recording (no 'fr' line at start)")
             pending += chunk
             start = 0
             # A boundary may straddle the previous chunk's end, so search all pending bytes.

@@ -69,9 +69,10 @@ def test_reader_errors(tmp_path: Path) -> None:
     empty.write_bytes(b"")
     assert list(iter_datagrams(empty)) == []
     wrong = tmp_path / "wrong.dtrack"
-    wrong.write_bytes(b"C3D not a recording")
-    with pytest.raises(RecordingError, match="not a DTrack recording"):
-        list(iter_datagrams(wrong))
+    for junk in (b"C3D not a recording", b"fx 1\r\n", b"f"):
+        wrong.write_bytes(junk)
+        with pytest.raises(RecordingError, match="not a DTrack recording"):
+            list(iter_datagrams(wrong, chunk_size=1))
     huge = tmp_path / "huge.dtrack"
     huge.write_bytes(b"fr 1\r\n" + b"x" * (MAX_PENDING + 10))
     with pytest.raises(RecordingError, match="no datagram start"):
