@@ -80,6 +80,15 @@ class NatsMetrics:
         )
         self.connected = Gauge("somtrack_nats_connected", "1 while connected to NATS", registry=r)
 
+    def mark_connected(self, *, again: bool = False) -> None:
+        self.connected.set(1)
+        if again:
+            self.reconnects.inc()
+
+    def mark_disconnected(self) -> None:
+        self.connected.set(0)
+        self.disconnects.inc()
+
 
 async def connect_forever(
     url: str,
@@ -199,7 +208,7 @@ class NatsSink:
             on_disconnect=self._on_disconnect,
             on_reconnect=self._on_reconnect,
         )
-        self.metrics.connected.set(1)
+        self.metrics.mark_connected()
         self._up.set()
         log.info("nats: connected to %s, publishing to %s.*.frames", self.url, self.prefix)
         if self._hello is not None:
@@ -239,14 +248,12 @@ class NatsSink:
         self._up.clear()
         if self._closing:
             return
-        self.metrics.disconnects.inc()
-        self.metrics.connected.set(0)
+        self.metrics.mark_disconnected()
         self._queue.clear()
         log.warning("nats: disconnected from %s; reconnecting", self.url)
 
     async def _on_reconnect(self) -> None:
-        self.metrics.reconnects.inc()
-        self.metrics.connected.set(1)
+        self.metrics.mark_connected(again=True)
         self._up.set()
         log.info("nats: reconnected to %s", self.url)
         await self._announce()

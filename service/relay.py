@@ -131,7 +131,7 @@ class Relay:
             on_disconnect=self._on_disconnect,
             on_reconnect=self._on_reconnect,
         )
-        self.nats_metrics.connected.set(1)
+        self.nats_metrics.mark_connected()
         await nc.subscribe(frames_subject(self.prefix, ALL), cb=self._on_frame)
         await nc.subscribe(hello_subject(self.prefix), cb=self._on_hello)
         log_event(_log, "relay_subscribed", nats=self.nats_url, prefix=self.prefix)
@@ -161,12 +161,10 @@ class Relay:
         self.publisher.publish(message, EncodedFrame(text, None, int(message.get("frame", -1))))
 
     async def _on_disconnect(self) -> None:
-        self.nats_metrics.disconnects.inc()
-        self.nats_metrics.connected.set(0)
+        self.nats_metrics.mark_disconnected()
 
     async def _on_reconnect(self) -> None:
-        self.nats_metrics.reconnects.inc()
-        self.nats_metrics.connected.set(1)
+        self.nats_metrics.mark_connected(again=True)
 
 
 async def run_relay(relay: Relay, stop: asyncio.Event | None = None) -> None:

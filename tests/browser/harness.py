@@ -8,6 +8,7 @@ is closed and chromium would otherwise keep trying Google's hosts).
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import subprocess
@@ -184,6 +185,24 @@ def count_colours(
     import base64
 
     return dict(page.evaluate(COUNT_COLOURS_JS, [base64.b64encode(png).decode(), colours, tol]))
+
+
+async def collect_frames(ws_url: str, seconds: float) -> dict[int, dict[str, Any]]:
+    """The frame messages a WebSocket client gets in ``seconds``, by frame number."""
+    from websockets.asyncio.client import connect
+
+    frames: dict[int, dict[str, Any]] = {}
+    async with connect(ws_url) as ws:
+        assert json.loads(await ws.recv())["type"] == "hello"
+        loop = asyncio.get_running_loop()
+        end = loop.time() + seconds
+        while (left := end - loop.time()) > 0:
+            try:
+                msg = json.loads(await asyncio.wait_for(ws.recv(), left))
+            except TimeoutError:
+                break
+            frames[msg["frame"]] = msg
+    return frames
 
 
 def wait_until(predicate: Any, limit: float = 20.0, what: str = "condition") -> None:

@@ -34,13 +34,14 @@ def check_line(line: str) -> None:
         float(v)
 
 
-def test_python_client_prints_two_joints(demo: Demo) -> None:
-    proc = subprocess.run(
-        [sys.executable, str(CLIENT), "--url", demo.ws_url, "--count", "10"],
-        capture_output=True,
-        text=True,
-        timeout=30,
+def run_client(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(CLIENT), *args], capture_output=True, text=True, timeout=60
     )
+
+
+def test_python_client_prints_two_joints(demo: Demo) -> None:
+    proc = run_client("--url", demo.ws_url, "--count", "10")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("# connected to somtrack ")
@@ -52,12 +53,7 @@ def test_python_client_prints_two_joints(demo: Demo) -> None:
 
 
 def test_python_client_rejects_unknown_joints(demo: Demo) -> None:
-    proc = subprocess.run(
-        [sys.executable, str(CLIENT), "--url", demo.ws_url, "--joints", "tail"],
-        capture_output=True,
-        text=True,
-        timeout=30,
-    )
+    proc = run_client("--url", demo.ws_url, "--joints", "tail")
     assert proc.returncode == 2
     assert "unknown joints ['tail']" in proc.stderr
 

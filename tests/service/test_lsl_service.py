@@ -3,39 +3,21 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import socket
 import sys
 from pathlib import Path
-from typing import Any
 
 import pylsl
 import pytest
-from websockets.asyncio.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "browser"))
-from harness import live_demo
+from harness import collect_frames, live_demo
 
 from service.lsl_outlet import channel_labels
 from service.tracking.skeleton import load_skeleton
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
-
-
-async def ws_frames(url: str, seconds: float) -> dict[int, dict[str, Any]]:
-    frames: dict[int, dict[str, Any]] = {}
-    async with connect(url) as ws:
-        await ws.recv()  # hello
-        loop = asyncio.get_running_loop()
-        end = loop.time() + seconds
-        while (left := end - loop.time()) > 0:
-            try:
-                msg = json.loads(await asyncio.wait_for(ws.recv(), left))
-            except TimeoutError:
-                break
-            frames[msg["frame"]] = msg
-    return frames
 
 
 def lsl_samples(inlet: pylsl.StreamInlet, seconds: float) -> list[tuple[list[float], float]]:
@@ -60,7 +42,7 @@ async def test_lsl_stream_matches_the_websocket_frames() -> None:
         subject_id = info.desc().child("setup").child_value("subject")
         assert info.source_id() == prefix + subject_id.removeprefix("body-")
         frames, samples = await asyncio.gather(
-            ws_frames(demo.ws_url, 2.0), asyncio.to_thread(lsl_samples, inlet, 2.0)
+            collect_frames(demo.ws_url, 2.0), asyncio.to_thread(lsl_samples, inlet, 2.0)
         )
         now = pylsl.local_clock()
         inlet.close_stream()

@@ -21,10 +21,9 @@ from typing import Any
 import jsonschema
 import pytest
 from test_nats import NatsServer, running_nats_server
-from websockets.asyncio.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "browser"))
-from harness import ROOT, live_demo, somtrack_executable
+from harness import ROOT, collect_frames, live_demo, somtrack_executable
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -82,20 +81,6 @@ def metric(base_url: str, name: str, **labels: str) -> float:
     return total
 
 
-async def collect(ws_url: str, seconds: float) -> dict[int, dict[str, Any]]:
-    frames: dict[int, dict[str, Any]] = {}
-    async with connect(ws_url) as ws:
-        assert json.loads(await ws.recv())["type"] == "hello"
-        end = asyncio.get_running_loop().time() + seconds
-        while (left := end - asyncio.get_running_loop().time()) > 0:
-            try:
-                msg = json.loads(await asyncio.wait_for(ws.recv(), left))
-            except TimeoutError:
-                break
-            frames[msg["frame"]] = msg
-    return frames
-
-
 def fetch_json(url: str) -> Any:
     with urllib.request.urlopen(url, timeout=5) as response:
         return json.loads(response.read())
@@ -126,7 +111,7 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
                 wait_metric, demo.url, "somtrack_nats_messages_published_total", 0
             )
             direct, relayed = await asyncio.gather(
-                collect(demo.ws_url, 1.5), collect(relay.ws_url, 1.5)
+                collect_frames(demo.ws_url, 1.5), collect_frames(relay.ws_url, 1.5)
             )
             common = sorted(set(direct) & set(relayed))
             assert len(common) >= 10, (len(direct), len(relayed))
@@ -139,7 +124,7 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
             # NATS goes away: the service keeps serving its own clients and counts the loss
             nats_server.stop()
             await asyncio.to_thread(wait_metric, demo.url, "somtrack_nats_disconnects_total", 0)
-            still = await collect(demo.ws_url, 0.7)
+            still = await collect_frames(demo.ws_url, 0.7)
             assert len(still) >= 5
             await asyncio.to_thread(
                 wait_metric,
@@ -156,7 +141,7 @@ async def test_frames_through_nats_and_a_relay_survive_a_nats_restart(
             await asyncio.to_thread(wait_metric, demo.url, "somtrack_nats_reconnects_total", 0)
             again: dict[int, dict[str, Any]] = {}
             for _ in range(40):
-                again = await collect(relay.ws_url, 0.5)
+                again = await collect_frames(relay.ws_url, 0.5)
                 if again:
                     break
             assert again, "no frames through the relay after NATS came back"
