@@ -196,6 +196,12 @@ def register_relay(subparsers: Any) -> argparse.ArgumentParser:
         "--skeleton", default="paper-19", help="skeleton for hello until the service answers"
     )
     p.add_argument("--token", default=None, help="bearer token required on /ws and /metrics")
+    p.add_argument(
+        "--allowed-origins",
+        default="",
+        metavar="ORIGINS",
+        help="comma-separated browser origins allowed on /ws (empty: own pages; '*': any)",
+    )
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
     p.set_defaults(func=_relay_command)
     return p
@@ -208,6 +214,7 @@ def _relay_command(args: argparse.Namespace) -> int:
 
     try:
         host, port = parse_host_port(args.http)
+        origins = tuple(o.strip() for o in args.allowed_origins.split(",") if o.strip())
         relay = Relay(
             args.nats,
             host=host,
@@ -215,6 +222,7 @@ def _relay_command(args: argparse.Namespace) -> int:
             prefix=args.prefix,
             skeleton=args.skeleton,
             token=args.token,
+            allowed_origins=origins,
         )
     except (ValueError, SkeletonError) as exc:
         raise UsageError(str(exc)) from None

@@ -64,3 +64,14 @@ async def test_relay_starts_before_nats_and_connects_when_it_comes(nats_server: 
         nats_server.start()
         await wait_for(lambda: relay.health()["nats_connected"], limit=10)
         assert relay.health()["status"] == "ok"
+
+
+def test_relay_command_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli import main
+
+    assert main(["relay", "--nats", "nats://127.0.0.1:4222", "--http", "nowhere"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("somtrack relay: error: ")
+    assert "HOST:PORT" in err
+    assert main(["relay", "--nats", "nats://127.0.0.1:4222", "--skeleton", "no-such"]) == 2
+    assert "no-such" in capsys.readouterr().err
