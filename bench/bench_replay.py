@@ -3,7 +3,8 @@
     python -m bench replay
 
 Pacing is measured at the receiver, in a separate process (so it does not share the sender's
-GIL): achieved rate, long-run drift (last arrival vs. the ideal timeline) and inter-datagram
+GIL): achieved rate (line fit), long-run drift (median arrival offset from the ideal timeline,
+last tenth minus first tenth of the run) and inter-datagram
 jitter |gap - period| as a fraction of the frame period. ``late p99`` is the sender's own
 report (wake-up after deadline). ``--realtime`` rows run sender and receiver with SCHED_FIFO
 (as ``somtrack replay --realtime``); they show what the pacer does when the OS lets it run.
@@ -74,13 +75,19 @@ def pacing(rate: float, realtime: bool) -> tuple[float, ...]:
     sock.close()
     period = 1.0 / rate
     gaps = np.diff(stamps)
-    span = stamps[-1] - stamps[0]
     jitter = np.abs(gaps - period) / period
+    # Long-run figures robust to one late datagram: the rate is the slope of a line fit, the
+    # drift how far the arrival offsets (t_k - k / rate) of the last tenth moved from the first.
+    k = np.arange(len(stamps))
+    slope = np.polyfit(k, stamps, 1)[0]
+    offsets = stamps - k * period
+    tenth = max(1, len(stamps) // 10)
+    drift = np.median(offsets[-tenth:]) - np.median(offsets[:tenth])
     return (
         rate,
         len(stamps),
-        (len(stamps) - 1) / span,
-        (span - (len(stamps) - 1) * period) * 1000.0,
+        1.0 / slope,
+        drift * 1000.0,
         *np.percentile(jitter, [50, 99]),
         jitter.max(),
         stats.get("late_ms_p99", float("nan")),
