@@ -35,6 +35,7 @@ services:
   # Synthetic subject (replay emulates the DTrack controller), only with --profile tryout.
   replay:
     image: somtrack:latest
+    pull_policy: never  # built by the somtrack service above
     profiles: ["tryout"]
     command: ["replay", "synth:walk", "--to", "somtrack:5000", "--loop"]
     healthcheck:
@@ -53,6 +54,7 @@ services:
   # The same /ws API on another port, fed through NATS (as on another machine).
   relay:
     image: somtrack:latest
+    pull_policy: never  # built by the somtrack service above
     command: ["relay", "--nats", "nats://nats:4222", "--http", "0.0.0.0:8765"]
     ports:
       - "8766:8765/tcp"

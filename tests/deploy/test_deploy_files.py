@@ -122,6 +122,22 @@ def test_dockerfile_is_non_root_with_healthcheck_and_udp() -> None:
     assert "network_mode: host" in text or "--network host" in text
 
 
+def test_dockerfile_copies_files_that_exist() -> None:
+    root = DEPLOY.parent
+    for line in (DEPLOY / "Dockerfile").read_text().splitlines():
+        if not line.startswith("COPY ") or "--from=" in line:
+            continue
+        *sources, _dest = line.split()[1:]
+        for src in sources:
+            assert (root / src).exists(), src
+    lock = (root / "requirements.lock").read_text().lower()
+    text = (DEPLOY / "Dockerfile").read_text()
+    removed = re.search(r"pip uninstall -y ([^\n]+\\\n[^\n]+)", text)
+    assert removed is not None
+    for name in removed.group(1).replace("\\", " ").split():
+        assert f"\n{name}==" in lock, name  # only dev tools the lock really installs
+
+
 def test_example_config_loads_and_names_every_setting(tmp_path: Path) -> None:
     path = DEPLOY / "somtrack.toml"
     settings = load_settings(path, environ={})
