@@ -209,14 +209,16 @@ def _frame_truth(items: Sequence[Any], messages: Sequence[dict[str, Any]]) -> di
     return {int(m["frame"]): items[(int(m["frame"]) - 1) % n].truth for m in messages}
 
 
-async def _warm(svc: ServiceProcess, items: Sequence[Any]) -> None:
+async def _warm(svc: ServiceProcess, _items: Sequence[Any] = ()) -> None:
     """A few clean frames so the tracker's JIT parts are compiled before anything is measured;
     their counters are far ahead, so the measured stream starts as a counter reset (not inside
     the reorder window)."""
+    items = synth_items("walk", rate=60.0, seed=77, count=3600)
     streamer = Streamer(items, svc.udp, 60.0, offset=10_000_000)
-    task = asyncio.create_task(streamer.run(30.0))
+    task = asyncio.create_task(streamer.run(60.0))
     try:
-        await first_tracking_frame(svc.ws_url)
+        await first_tracking_frame(svc.ws_url, within=60.0)
+        await asyncio.sleep(1.0)  # the tracking path compiles on its first frames too
     finally:
         streamer.stop.set()
         await task
@@ -316,7 +318,6 @@ async def _bad_clients(port: int, seconds: float, crowd: int, result: Any) -> No
     from websockets.asyncio.client import connect
 
     url = f"ws://127.0.0.1:{port}/ws"
-    stop = time.perf_counter() + seconds
     summary = {"stalled": 0, "crowd": 0, "resets": 0, "errors": 0, "oversized_closed": 0}
     socks = []
     for _ in range(8):
@@ -326,6 +327,8 @@ async def _bad_clients(port: int, seconds: float, crowd: int, result: Any) -> No
         with contextlib.suppress(OSError, ConnectionError):
             socks.append(await asyncio.to_thread(raw_ws_handshake, port))
             summary["crowd"] += 1
+    result.put("ready")
+    stop = time.perf_counter() + seconds
 
     async def slow() -> None:
         async with connect(url, max_queue=2) as ws:
@@ -382,17 +385,26 @@ async def clients_bench(log_dir: Path) -> str:
         streamer = Streamer(items, svc.udp, NOMINAL_HZ)
         sending = asyncio.create_task(streamer.run())
         phases: list[dict[str, Any]] = []
-        for phase in ("good clients only", "with bad clients"):
+        for phase, crowd in (
+            ("good clients only", None),
+            ("with misbehaving clients", 0),
+            ("with misbehaving clients + 200 idle connections", 200),
+        ):
             goods = [await Collector(svc.ws_url, keep=False).start() for _ in range(3)]
             child = None
             queue: Any = None
-            if phase != "good clients only":
+            if crowd is not None:
                 ctx = multiprocessing.get_context("spawn")
                 queue = ctx.Queue()
                 child = ctx.Process(
-                    target=bad_clients_main, args=(svc.http_port, seconds, 200, queue)
+                    target=bad_clients_main, args=(svc.http_port, seconds, crowd, queue)
                 )
                 child.start()
+                assert queue.get(timeout=180) == "ready"
+            for c in goods:  # measure from here on
+                c.frames.clear()
+                c.arrival.clear()
+                c.latencies_ms.clear()
             before = await scrape(svc.url)
             sampler = Sampler(svc.pid, period=0.2).start()
             await asyncio.sleep(seconds)
@@ -433,8 +445,9 @@ async def clients_bench(log_dir: Path) -> str:
         tried = (
             "3 good clients"
             if not s
-            else f"3 good + {s['stalled']} never-read, 3 slow (5/s), {s['crowd']} idle "
-            f"connections, {s['resets']} TCP resets, {s['errors']} malformed (all answered "
+            else f"3 good + {s['stalled']} never-read, 3 slow (5/s), "
+            + (f"{s['crowd']} idle connections (never read), " if s["crowd"] else "")
+            + f"{s['resets']} TCP resets, {s['errors']} malformed (all answered "
             f"`error`), {s['oversized_closed']} oversized (closed 1009)"
         )
         p99 = percentile(p["e2e"], 99)
