@@ -56,18 +56,18 @@ def make_frame(n_bodies: int, n_markers: int, seed: int = 1) -> Frame:
 
 
 def _batch(func: Callable[[bytes], object], data: bytes) -> int:
-    """Calls per timed batch so that one batch takes about 20 ms."""
+    """Calls per timed batch so that one batch takes about 10 ms."""
     n = 1
     while True:
         t0 = time.process_time()
         for _ in range(n):
             func(data)
-        if time.process_time() - t0 > 0.02:
+        if time.process_time() - t0 > 0.01:
             return n
         n *= 2
 
 
-def measure(funcs: list[Callable[[bytes], object]], data: bytes, rounds: int = 12) -> list[float]:
+def measure(funcs: list[Callable[[bytes], object]], data: bytes, rounds: int = 40) -> list[float]:
     """Best seconds per call of each function; the functions alternate batch by batch so a
     busy machine slows all of them alike, and the minimum filters out the interruptions."""
     sizes = [_batch(f, data) for f in funcs]

@@ -21,7 +21,7 @@ from __future__ import annotations
 import re
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import MISSING, dataclass, fields
+from dataclasses import dataclass, fields
 from itertools import repeat
 from typing import Any
 
@@ -146,17 +146,16 @@ def _new_markers(
     return markers
 
 
-_FRAME_DEFAULTS: dict[str, Any] = {
-    f.name: f.default for f in fields(Frame) if f.default is not MISSING
-}
-_frame_setters = {f.name: getattr(Frame, f.name).__set__ for f in fields(Frame)}
+# (name, slot setter, default) of every Frame field; "frame" has no default but is always given.
+_FRAME_FIELDS = [(f.name, getattr(Frame, f.name).__set__, f.default) for f in fields(Frame)]
 
 
 def _new_frame(values: Fields) -> Frame:
     """``Frame(**values)`` through the slot descriptors (see _new_markers for why)."""
     frame = _new(Frame)
-    for name, value in (_FRAME_DEFAULTS | values).items():
-        _frame_setters[name](frame, value)
+    get = values.get
+    for name, setter, default in _FRAME_FIELDS:
+        setter(frame, get(name, default))
     return frame
 
 
@@ -196,6 +195,15 @@ def _header(rest: str, n: int) -> tuple[list[str], list[str]]:
     if len(head) < n:
         raise _Fault(CountError, f"expected {n} number(s) after the keyword, found {len(head)}")
     return head, ([] if i < 0 else _BLOCK.findall(rest, i))
+
+
+def _first(rest: str) -> str:
+    """The single value of a one-number line (``fr``, ``ts``, ``6dcal``, ``glcal``)."""
+    head = rest.split(None, 1)
+    token = head[0].partition("[")[0] if head else ""
+    if not token:
+        raise _Fault(CountError, "expected a number after the keyword")
+    return token
 
 
 def _count(token: str, limit: int = MAX_COUNT) -> int:
@@ -255,11 +263,11 @@ def _masks_to_buttons(masks: list[int], n: int) -> tuple[bool, ...]:
 
 
 def _read_fr(rest: str, out: Fields) -> None:
-    out["frame"] = _u32(_header(rest, 1)[0][0])
+    out["frame"] = _u32(_first(rest))
 
 
 def _read_ts(rest: str, out: Fields) -> None:
-    out["timestamp"] = float(_header(rest, 1)[0][0])
+    out["timestamp"] = float(_first(rest))
 
 
 def _read_ts2(rest: str, out: Fields) -> None:
@@ -270,7 +278,7 @@ def _read_ts2(rest: str, out: Fields) -> None:
 
 
 def _read_6dcal(rest: str, out: Fields) -> None:
-    out["calibrated_bodies"] = _count(_header(rest, 1)[0][0])
+    out["calibrated_bodies"] = _count(_first(rest))
 
 
 def _read_6d(rest: str, out: Fields) -> None:
@@ -464,7 +472,7 @@ def _read_6dmtr(rest: str, out: Fields) -> None:
 
 
 def _read_glcal(rest: str, out: Fields) -> None:
-    out["calibrated_hands"] = _count(_header(rest, 1)[0][0])
+    out["calibrated_hands"] = _count(_first(rest))
 
 
 def _read_finger(blocks: list[str], k: int) -> Finger:
