@@ -51,6 +51,8 @@ JOINTS: tuple[str, ...] = (
     "r_foot",
 )
 J = {name: i for i, name in enumerate(JOINTS)}
+#: Parent index per joint (the paper-19 tree): arms and pelvis markers hang off the head.
+PARENTS: tuple[int, ...] = (-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 9, 0, 11, 12, 13, 0, 15, 16, 17)
 
 #: Nominal marker-to-marker lengths as fractions of body height (Drillis/Contini/Winter ratios,
 #: adjusted from joint centres to skin-marker sites so a 1.75 m subject matches real captures).
@@ -277,7 +279,7 @@ def _arm(
         trunk
         @ rotation(0, g(f"{side}_sh_flex"))
         @ rotation(1, -sign * g(f"{side}_sh_abd"))
-        @ rotation(2, sign * g(f"{side}_sh_rot") * -1.0)
+        @ rotation(2, -sign * g(f"{side}_sh_rot"))
     )
     fore = upper @ rotation(0, g(f"{side}_elbow"))
     hand = fore @ rotation(0, g(f"{side}_wrist"))
@@ -290,7 +292,7 @@ def _arm(
         (tip, "finger", "tip"),
     ):
         name = f"{side}_{joint}"
-        parent = JOINTS[_PARENT[J[name]]]
+        parent = JOINTS[PARENTS[J[name]]]
         length = L[seg] * wobble[(parent, name)]
         prev = prev + _apply(frame, DOWN) * length[:, None]
         out[:, J[name]] = prev
@@ -331,8 +333,3 @@ def _wobble_leg(out: FloatArray, side: str, wobble: dict[tuple[str, str], FloatA
 
 def _f(wobble: dict[tuple[str, str], FloatArray], a: int, b: int) -> FloatArray:
     return wobble[(JOINTS[a], JOINTS[b])][:, None]
-
-
-#: Parent index per joint (paper-19 tree): arms and pelvis markers hang off the head.
-_PARENT: tuple[int, ...] = (-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 9, 0, 11, 12, 13, 0, 15, 16, 17)
-PARENTS = _PARENT

@@ -285,17 +285,3 @@ def _reach(body_pos: FloatArray) -> float:
     """mm: how far the head strays from its mean position, plus an arm's length."""
     d = np.linalg.norm(body_pos[:, :2] - np.nanmean(body_pos[:, :2], axis=0), axis=1)
     return float(np.nanmax(d, initial=0.0)) + 900.0
-
-
-def load_c3d_take(
-    path: str | Path,
-    *,
-    map_path: str | Path | None = None,
-    rate: float | None = None,
-    place: str | None = None,
-    seed: int = 0,
-) -> Take:
-    """Read ``path`` and convert it with the given (or auto-picked) marker map."""
-    data = read_c3d(path)
-    map_ = load_map(map_path) if map_path is not None else pick_map(data.labels, str(path))
-    return c3d_take(data, map_, rate=rate, place=place, seed=seed)

@@ -16,7 +16,8 @@ import signal
 import sys
 from typing import Any
 
-from replay.faults import FaultSpecError, parse_faults
+from replay.faults import FaultSpec, FaultSpecError, parse_faults
+from replay.sources import Source, SourceError, open_source
 from replay.synth import SCENARIOS
 from service.cli import UsageError
 
@@ -179,7 +180,6 @@ def parse_address(text: str, what: str = "--to") -> tuple[str, int]:
 
 
 def _open(args: argparse.Namespace, *, loop: bool) -> Any:
-    from replay.sources import SourceError, open_source
 
     if args.rate is not None and not args.rate > 0:
         raise UsageError(f"--rate must be > 0 Hz, got {args.rate:g}")
@@ -249,7 +249,7 @@ def run_replay(args: argparse.Namespace) -> int:
 
 
 async def _replay(
-    args: argparse.Namespace, source: Any, target: tuple[str, int], faults: Any
+    args: argparse.Namespace, source: Source, target: tuple[str, int], faults: FaultSpec
 ) -> int:
     from replay.server import ReplayServer
 

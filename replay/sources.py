@@ -22,7 +22,7 @@ import numpy as np
 from protocol import Frame, Ts2, format_frame, parse_datagram_lenient
 from protocol.recording import TruthFrame, iter_datagrams, iter_truth
 from replay.stream import FrameBuilder, Take
-from replay.synth import Scene, iter_takes
+from replay.synth import ScenarioError, Scene, iter_takes
 
 DEFAULT_SYNTH_RATE = 60.0  # Hz; a common DTrack setting, and what the tracking notes used
 DEFAULT_RECORDING_RATE = 60.0  # Hz, for recordings without ts/ts2 lines and no --rate
@@ -261,7 +261,6 @@ def open_source(
 
 
 def _synth(name: str, rate: float, seed: int, place: str | None, duration: float | None) -> Source:
-    from replay.synth import ScenarioError
 
     try:
         scene = Scene(name, seed, place)
