@@ -24,9 +24,16 @@ const COLORS = {
   unlabeled: new THREE.Color(0x9aa0a6),
   bone: new THREE.Color(0xd8dee9),
 };
+// ?ws=URL streams from elsewhere; ?token=T is passed on to /ws and /metrics (service `token`).
 const params = new URLSearchParams(location.search);
-const wsUrl = params.get("ws") ||
-  new URL("ws", location.href).href.replace(/^http/, "ws");
+const token = params.get("token");
+function withToken(url) {
+  const u = new URL(url, location.href);
+  if (token) u.searchParams.set("token", token);
+  return u.href;
+}
+const wsUrl = withToken(params.get("ws") ||
+  new URL("ws", location.href).href.replace(/^http/, "ws"));
 const httpBase = params.get("http") || new URL(".", location.href).href;
 
 // --- Scene ------------------------------------------------------------------------------------
@@ -156,15 +163,20 @@ function frameCamera(subjects) {
 }
 
 // --- Messages ---------------------------------------------------------------------------------
-const frameTimes = [];
+const frameTimes = []; // [arrival ms, latency_ms] of the last second
+
+function median(values) {
+  const v = values.filter((x) => x != null).sort((a, b) => a - b);
+  return v.length ? v[Math.floor(v.length / 2)] : null;
+}
 function onFrame(msg) {
   state.frames += 1;
   state.lastFrame = msg.frame;
-  state.latencyMs = msg.latency_ms;
   const now = performance.now();
-  frameTimes.push(now);
-  while (frameTimes.length && now - frameTimes[0] > 1000) frameTimes.shift();
+  frameTimes.push([now, msg.latency_ms]);
+  while (frameTimes.length && now - frameTimes[0][0] > 1000) frameTimes.shift();
   state.fps = frameTimes.length;
+  state.latencyMs = median(frameTimes.map((t) => t[1]));
   const seen = new Set();
   for (const s of msg.subjects) {
     seen.add(s.id);
@@ -225,7 +237,7 @@ async function pollHealth() {
     state.health = await r.json();
   } catch { state.health = null; }
   try {
-    const r = await fetch(new URL("metrics", httpBase), { cache: "no-store" });
+    const r = await fetch(withToken(new URL("metrics", httpBase)), { cache: "no-store" });
     state.dropped = sumMetric(await r.text(), "somtrack_frames_dropped_total");
   } catch { /* metrics may be off or absent (relay) */ }
 }
@@ -268,7 +280,7 @@ function renderPanel() {
   const set = (id, text) => { document.getElementById(id).textContent = text; };
   set("frame", state.lastFrame ?? "–");
   set("fps", state.frames ? `${state.fps} Hz` : "–");
-  set("latency", state.latencyMs == null ? "–" : `${state.latencyMs.toFixed(2)} ms`);
+  set("latency", state.latencyMs == null ? "–" : `${state.latencyMs.toFixed(2)} ms (median, 1 s)`);
   set("dropped", state.dropped == null ? "–" : String(state.dropped));
   set("unlabeled", String(state.unlabeled));
   set("source", describeSource(state.health));

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from harness import ROOT, Demo, count_colours
+from harness import ROOT, Demo, count_colours, live_demo
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -81,3 +81,14 @@ def test_viewer_reconnects_when_the_service_restarts(demo: Demo, page: Any) -> N
     )
     assert page.get_attribute("#conn", "data-state") == "open"
     assert page.errors == []
+
+
+def test_viewer_passes_the_token_on(page: Any) -> None:
+    with live_demo(env={"SOMTRACK_TOKEN": "s3cret"}) as demo:
+        page.goto(demo.url + "?token=s3cret")
+        page.wait_for_function("() => window.somtrackViewer.frames > 0", timeout=60_000)
+        page.wait_for_function("() => window.somtrackViewer.dropped !== null", timeout=10_000)
+        page.goto(demo.url)  # without it the stream is refused and the page keeps retrying
+        page.wait_for_timeout(1500)
+        assert page.evaluate("window.somtrackViewer.frames") == 0
+        assert page.get_attribute("#conn", "data-state") != "open"
