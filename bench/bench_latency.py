@@ -152,6 +152,7 @@ async def _run_relay(conn: Any) -> None:
         conn.send((sock.getsockname()[1], port))
         await asyncio.to_thread(conn.recv)
         task.cancel()
+    stream.close()
 
 
 def _child(system: str, rate: float, conn: Any) -> None:
