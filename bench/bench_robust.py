@@ -313,6 +313,11 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
 
 def main() -> None:
     print("## Robust labeler vs paper baseline (cold start, random heading)\n")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"Per-frame times are wall-clock on a shared machine (1-min load average at start "
+        f"{load:.1f} on {os.cpu_count()} cores): read them as upper bounds.\n"
+    )
     print(
         "| source | condition | Hz | frames | correct % robust / paper | ghosts labeled % | "
         "first correct s | longest wrong (frames) | conf>=0.9 wrong % | reinit | "

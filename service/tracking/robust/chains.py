@@ -4,7 +4,10 @@
 (its unary plus, for every child, the best child slot's bone cost and subtree cost);
 ``arg[k, a]`` remembers that best slot of child ``k`` for parent slot ``a``. A bone between two
 "not seen" joints costs nothing; otherwise its cost is the squared length error in units of
-``sqrt(bone_sigma^2 + sigma_a^2 + sigma_b^2)`` (virtual markers are uncertain), capped.
+``sqrt(bone_sigma^2 + sigma_a^2 + sigma_b^2)`` (virtual markers are uncertain), capped, plus
+``dangle`` when exactly one end is "not seen": that is neutral for a limb seen from the torso out
+(every labeling of it has one such bone), but a marker taken by a joint whose neighbours are all
+unseen pays it twice: a floating ghost in an occluded limb must fit clearly better.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ def subtree_costs(
     bone_sig: FloatArray,
     bone_dir: FloatArray,
     dir_weight: float,
+    dangle: float,
     cap: float,
 ) -> tuple[FloatArray, IntArray]:
     """(J, K1) subtree costs and (J, K1) best child slots, leaves first (root row unused)."""
@@ -89,6 +93,8 @@ def subtree_costs(
                         )  # fmt: skip
                         if dir_weight > 0.0 and a != 0 and b != 0:
                             c += direction_cost(cpos[k, b], cpos[j, a], bone_dir[k], dir_weight)
+                        if (a == 0) != (b == 0):
+                            c += dangle
                     if c < best:
                         best = c
                         bb = b

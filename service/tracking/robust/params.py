@@ -22,7 +22,8 @@ class Params:
     unary_cap: float = 4.5  # prediction term saturates at 3 sigma: bones may overrule it
     pair_cap: float = 4.5  # a broken bone costs at most this much
     miss_cost: float = 6.0  # "not seen" costs more than one saturated term, less than two
-    growth_cap: float = 3.0  # log(sigma / sigma_tracked) of an occluded joint, at most this
+    dangle_cost: float = 1.5  # a bone with one end unseen: a floating ghost pays it twice
+    growth_cap: float = 4.5  # log(sigma / sigma_tracked) of an occluded joint, at most 3 sigma
     id_bonus: float = 1.5  # same DTrack id as last frame: outweighs a broken bone, not two
     chirality_cost: float = 4.5  # the torso seen mirrored (left right of right)
     direction_weight: float = 1.5  # state-free only: a bone pointing against the mean pose

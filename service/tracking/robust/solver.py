@@ -38,6 +38,7 @@ class Problem:
     axis : (3,) the head's right axis in room coordinates (unit)
     bone_dir : (J, 3) expected unit direction of each bone (child - parent), room coordinates
     dir_weight : weight of the bone-direction term (0: none; only the state-free solve uses it)
+    dangle : cost of a bone or torso pair with exactly one end "not seen" (see :mod:`.chains`)
     """
 
     cidx: IntArray
@@ -51,6 +52,7 @@ class Problem:
     axis: FloatArray
     bone_dir: FloatArray
     dir_weight: float = 0.0
+    dangle: float = 0.0
 
 
 @numba.njit(cache=True)
@@ -76,12 +78,13 @@ def solve_tree(
     pair_sig: FloatArray,
     axis: FloatArray,
     chir_weight: float,
+    dangle: float,
     cap: float,
 ) -> tuple[IntArray, float]:
     """Min-sum labeling ignoring marker exclusivity across limbs: (J,) slots and the cost."""
     nj, k1 = unary.shape
     g, arg = subtree_costs(order, child_start, child_list, cpos, csig, unary, bone_len,
-                           bone_sig, bone_dir, dir_weight, cap)  # fmt: skip
+                           bone_sig, bone_dir, dir_weight, dangle, cap)  # fmt: skip
     slots = np.full(nj, -1, np.int64)
     slots[0] = 0
     total = 0.0
@@ -89,7 +92,7 @@ def solve_tree(
         best, total = best_torso(torso, g, cidx, cpos, csig, bone_len, bone_sig, bone_dir,
                                  dir_weight, pair_a, pair_b,
                                  pair_len, pair_sig, chir_left, chir_right, axis, chir_weight,
-                                 cap)  # fmt: skip
+                                 dangle, cap)  # fmt: skip
         for t in range(torso.shape[0]):
             slots[torso[t]] = best[t]
     for f in range(free_roots.shape[0]):
@@ -99,6 +102,8 @@ def solve_tree(
             if np.isfinite(g[j, a]):
                 c = g[j, a] + pair_cost(cpos[j, a], csig[j, a], cpos[0, 0], csig[0, 0],
                                         bone_len[j], bone_sig[j], cap)  # fmt: skip
+                if a == 0:
+                    c += dangle
                 if c < bc:
                     bc = c
                     slots[j] = a
@@ -184,6 +189,7 @@ def slots_cost(
     pair_sig: FloatArray,
     axis: FloatArray,
     chir_weight: float,
+    dangle: float,
     cap: float,
 ) -> float:
     """The cost :func:`solve_tree` minimizes, of one given labeling (J,) slots."""
@@ -199,6 +205,8 @@ def slots_cost(
                            bone_sig[j], cap)  # fmt: skip
             if dir_weight > 0.0 and a != 0 and (b != 0 or p == 0):
                 c += direction_cost(cpos[j, a], cpos[p, b], bone_dir[j], dir_weight)
+            if (a == 0) != (b == 0 and p != 0):
+                c += dangle
     for q in range(pair_a.shape[0]):
         i = pair_a[q]
         k = pair_b[q]
@@ -210,6 +218,8 @@ def slots_cost(
             return np.inf
         c += pair_cost(cpos[i, a], csig[i, a], cpos[k, b], csig[k, b], pair_len[q], pair_sig[q],
                        cap)  # fmt: skip
+        if (a == 0) != (b == 0):
+            c += dangle
         for r in range(chir_left.shape[0]):
             if chir_left[r] == i and chir_right[r] == k:
                 c += chirality_cost(cpos[i, a], cpos[k, b], axis, pair_len[q], chir_weight)
@@ -242,6 +252,7 @@ def evaluate(
             prob.pair_sig,
             prob.axis,
             chir_weight,
+            prob.dangle,
             cap,
         )
     )
@@ -252,14 +263,16 @@ def _solve(topo: Topology, prob: Problem, chir_weight: float, cap: float) -> tup
         topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
         topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right,
         prob.cidx, prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig,
-        prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight, cap,
+        prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight,
+        prob.dangle, cap,
     )  # fmt: skip
     return sol
 
 
 def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
     """(J,) marker index per joint for ``slots`` (-1: not seen)."""
-    out: IntArray = prob.cidx[np.arange(slots.shape[0]), slots]
+    k1 = prob.cidx.shape[1]
+    out: IntArray = prob.cidx.reshape(-1)[slots + k1 * np.arange(slots.shape[0])]
     return out
 
 

@@ -47,6 +47,7 @@ def _cross_matrices(
     chir_right: IntArray,
     axis: FloatArray,
     chir_weight: float,
+    dangle: float,
     cap: float,
 ) -> tuple[FloatArray, IntArray, IntArray]:
     """(P, K1, K1) costs of each torso pair by slots, and the pairs' torso-local indices."""
@@ -80,6 +81,8 @@ def _cross_matrices(
                     continue
                 c = pair_cost(cpos[i, a], csig[i, a], cpos[k, b], csig[k, b],
                               pair_len[p], pair_sig[p], cap)  # fmt: skip
+                if (a == 0) != (b == 0):
+                    c += dangle
                 if q >= 0:
                     if flip:
                         c += chirality_cost(cpos[k, b], cpos[i, a], axis, pair_len[p], chir_weight)
@@ -108,6 +111,7 @@ def best_torso(
     chir_right: IntArray,
     axis: FloatArray,
     chir_weight: float,
+    dangle: float,
     cap: float,
 ) -> tuple[IntArray, float]:
     """Best slot per torso joint (T,) and the total cost of the whole tree below the head.
@@ -127,8 +131,11 @@ def best_torso(
                 )
                 if dir_weight > 0.0 and a != 0:
                     h[t, a] += direction_cost(cpos[j, a], cpos[0, 0], bone_dir[j], dir_weight)
+                if a == 0:
+                    h[t, a] += dangle
     m, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
-                                chir_left, chir_right, axis, chir_weight, cap)  # fmt: skip
+                                chir_left, chir_right, axis, chir_weight, dangle,
+                                cap)  # fmt: skip
     return _enumerate(h, m, la, lb, nt, k1)
 
 

@@ -73,6 +73,7 @@ class _Subject:
     tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
+    coexist: dict[int, int] = field(default_factory=dict)  # marker id -> bitmask of joints
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
     last_seen_any: float = -math.inf
@@ -109,6 +110,7 @@ class RobustTracker:
         self._prior_sig = free.prior_sigma(self._mean_pose, self.topo, self._bone_ref)
         self._bone_dir = free.bone_directions(self._mean_pose, self.topo)
         self._no_dir = np.zeros_like(self._bone_dir)
+        self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -202,12 +204,40 @@ class RobustTracker:
         labeled = np.zeros(markers.shape[0], np.bool_)
         for r in results:
             labeled[r.marker_index[r.marker_index >= 0]] = True
+        self._note_coexisting(results, markers, ids, valid & ~labeled)
         return TrackResult(
             frame=int(frame.frame),
             subjects=results,
             unlabeled=np.flatnonzero(~labeled & valid).astype(np.int64),
             reinitializations=reinit,
         )
+
+    def _note_coexisting(
+        self, results: list[SubjectResult], markers: FloatArray, ids: IntArray, free_: BoolArray
+    ) -> None:
+        """Remember, per subject, which unlabeled marker ids sat near which measured joints.
+
+        Such a marker coexisted with the joint's own marker, so it is not that joint's marker
+        (a spare marker of the set, a reflection): when the joint is occluded it may not take
+        it. A returning marker comes back under a new id, so this never blocks re-acquisition.
+        """
+        idx = np.flatnonzero(free_)
+        for r in results:
+            subj = self._subjects.get(r.body_id)
+            if subj is None or not subj.committed:
+                continue
+            if idx.shape[0] == 0:
+                subj.coexist = {}
+                continue
+            meas = r.status == int(JointStatus.MEASURED)
+            meas[0] = False
+            d = np.linalg.norm(markers[idx][:, None, :] - r.positions[None, :, :], axis=2)
+            near = (d < subj.bones.mean[None, :]) & meas[None, :]
+            old = subj.coexist
+            subj.coexist = {
+                int(ids[i]): old.get(int(ids[i]), 0) | int(np.sum(near[k] * self._bits))
+                for k, i in enumerate(idx.tolist())
+            }
 
     def _clock(self, frame: FrameInput) -> float:
         """This frame's time (s): the timestamp if sane, else the previous one + a frame."""
@@ -302,7 +332,7 @@ class RobustTracker:
         csig[0, 0] = p.noise_mm
         bone_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
         return Problem(cidx, cpos, csig, unary, bl, bs, pl, ps, self._axis(head_rot), bone_dir,
-                       p.direction_weight)  # fmt: skip
+                       p.direction_weight, p.dangle_cost)  # fmt: skip
 
     def _tracking_problem(
         self,
@@ -331,10 +361,22 @@ class RobustTracker:
             p.unary_cap, p.id_bonus, p.kmax_track,
         )  # fmt: skip
         _reserve_continued(cidx, unary, ids, subj.motion.last_id, p.id_bonus)
+        # A joint whose gate has grown during an occlusion may not take a marker that sat
+        # unlabeled next to it while it was measured.
+        occluded = np.isfinite(subj.motion.seen_t) & ((t - subj.motion.seen_t) > 1.5 * dt)
+        if occluded.any() and subj.coexist:
+            masks = np.array([subj.coexist.get(int(i), 0) for i in ids.tolist()], np.int64)
+            cm = masks[np.maximum(cidx, 0)]
+            bad = (
+                (cidx >= 0)
+                & occluded[:, None]
+                & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
+            )
+            unary[bad] = np.inf
         _set_head(cidx, cpos, csig, unary, head_pos, p.noise_mm)
         csig[1:, 1:] = p.noise_mm
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
-                       self._axis(head_rot), self._no_dir)  # fmt: skip
+                       self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
 
     def _structure(

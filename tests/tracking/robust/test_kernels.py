@@ -40,6 +40,7 @@ tpose = [0.7, 0.8]
 """
 CAP = 4.5
 CHIR = 4.5
+DANGLE = 1.5
 
 
 def _problem(rng: np.random.Generator, n_markers: int, k: int):
@@ -62,7 +63,7 @@ def _problem(rng: np.random.Generator, n_markers: int, k: int):
         cidx, cpos, csig, unary,
         bone_len=rng.uniform(100, 400, nj), bone_sig=rng.uniform(10, 50, nj),
         pair_len=np.array([300.0]), pair_sig=np.array([30.0]), axis=np.array([1.0, 0, 0]),
-        bone_dir=np.zeros((nj, 3)),
+        bone_dir=np.zeros((nj, 3)), dangle=DANGLE,
     )  # fmt: skip
     return topo, prob, markers
 
@@ -78,6 +79,8 @@ def _total(topo, prob, slots) -> float:
         if a != 0 or b != 0 or p == 0:
             c += pair_cost(prob.cpos[j, a], prob.csig[j, a], prob.cpos[p, b], prob.csig[p, b],
                            prob.bone_len[j], prob.bone_sig[j], CAP)  # fmt: skip
+            if (a == 0) != (b == 0 and p != 0):
+                c += DANGLE
     for q, (i, k) in enumerate(zip(topo.pair_a, topo.pair_b, strict=True)):
         a, b = slots[i], slots[k]
         if a == 0 and b == 0:
@@ -87,6 +90,8 @@ def _total(topo, prob, slots) -> float:
         c += pair_cost(prob.cpos[i, a], prob.csig[i, a], prob.cpos[k, b], prob.csig[k, b],
                        prob.pair_len[q], prob.pair_sig[q], CAP)  # fmt: skip
         c += chirality_cost(prob.cpos[i, a], prob.cpos[k, b], prob.axis, prob.pair_len[q], CHIR)
+        if (a == 0) != (b == 0):
+            c += DANGLE
     return float(c)
 
 
@@ -95,7 +100,7 @@ def _solve(topo, prob):
         topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
         topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, prob.cidx, prob.cpos,
         prob.csig, prob.unary, prob.bone_len, prob.bone_sig, prob.bone_dir, 0.0, prob.pair_len,
-        prob.pair_sig, prob.axis, CHIR, CAP,
+        prob.pair_sig, prob.axis, CHIR, DANGLE, CAP,
     )  # fmt: skip
 
 
