@@ -172,7 +172,7 @@ class C3DData:
 
 def read_c3d(path: str | Path) -> C3DData:
     """Read a C3D file with ezc3d; invalid samples (NaN, exactly 0, residual < 0) become NaN."""
-    import ezc3d
+    import ezc3d  # a compiled extension: loaded only when a C3D file is used
 
     try:
         c = ezc3d.c3d(str(path))
