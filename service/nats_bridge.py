@@ -28,6 +28,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import re
 from collections import deque
 from collections.abc import Awaitable, Callable
 from typing import Any
@@ -125,6 +126,15 @@ async def connect_forever(
                 )
                 first = False
             await asyncio.sleep(retry_wait)
+
+
+_LATENCY = re.compile(rb'"latency_ms":\s*([0-9.eE+-]+)')
+
+
+def _latency_ms(payload: bytes) -> float | None:
+    """``latency_ms`` as the publisher rendered it into ``payload`` (receipt -> sent)."""
+    m = _LATENCY.search(payload)
+    return float(m.group(1)) if m else None
 
 
 async def _log_error(exc: Exception) -> None:
@@ -228,10 +238,15 @@ class NatsSink:
     async def _send(self, nc: Client, message: dict[str, Any], payload: bytes) -> None:
         await nc.publish(frames_subject(self.prefix, ALL), payload)
         n = 1
-        for subj in message.get("subjects", ()):
+        subjects = message.get("subjects", ())
+        latency = _latency_ms(payload) if subjects else None
+        for subj in subjects:
             sid = str(subj["id"])
             one = filter_message(message, subjects=frozenset((sid,)), unlabeled=False)
-            await nc.publish(frames_subject(self.prefix, sid), json.dumps(one).encode())
+            if latency is not None:  # the dict has the pipeline's placeholder; payload the real one
+                one = {**one, "latency_ms": latency}
+            data = json.dumps(one, separators=(",", ":"), allow_nan=False).encode()
+            await nc.publish(frames_subject(self.prefix, sid), data)
             n += 1
         self.metrics.published.inc(n)
 

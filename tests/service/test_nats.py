@@ -122,7 +122,7 @@ async def test_frames_go_to_per_subject_and_all_subjects(nats_server: NatsServer
         assert json.loads(hello.data) == hello_message(skeleton)
         for n in range(5):
             msg = frame(n)
-            sink.publish(msg, json.dumps(msg).encode())
+            sink.publish(msg, json.dumps({**msg, "latency_ms": 0.25}).encode())
             await asyncio.sleep(0.01)
         await wait_for(lambda: len(got.get(frames_subject("somtrack.v1", "body-2"), [])) == 5)
         await wait_for(lambda: len(got.get("somtrack.v1.all.frames", [])) == 5)
@@ -130,11 +130,12 @@ async def test_frames_go_to_per_subject_and_all_subjects(nats_server: NatsServer
         await sink.close()
         await nc.close()
     assert [m["frame"] for m in got["somtrack.v1.all.frames"]] == list(range(5))
-    assert got["somtrack.v1.all.frames"][3] == frame(3)
+    assert got["somtrack.v1.all.frames"][3] == {**frame(3), "latency_ms": 0.25}  # the payload
     one = got["somtrack.v1.body-1.frames"][2]
     assert [s["id"] for s in one["subjects"]] == ["body-1"]
     assert one["unlabeled"] == []
     assert one["subjects"] == frame(2)["subjects"][:1]
+    assert one["latency_ms"] == 0.25  # the rendered latency, not the dict's placeholder
     assert sample(registry, "somtrack_nats_messages_published_total") == 15
 
 
