@@ -143,6 +143,11 @@ class ReplayServer:
         self.sender_port = int(sock.getsockname()[1])
         if family == socket.AF_INET:
             sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, self._ttl)
+            if self._listen_host not in ("0.0.0.0", ""):
+                # Multicast leaves through the interface we listen on (lo by default), not
+                # through whatever the routing table picks.
+                interface = socket.inet_aton(socket.gethostbyname(self._listen_host))
+                sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, interface)
         foreign, _ = await loop.create_datagram_endpoint(
             asyncio.DatagramProtocol, local_addr=(self._listen_host, 0), family=family
         )

@@ -267,3 +267,27 @@ async def test_loop_recording_keeps_counters_and_time_increasing(tmp_path: Path)
     assert stamps[25] - stamps[24] == pytest.approx(0.02, abs=1e-5)  # across the loop seam
     assert [parse_datagram(i.datagram).frame for i in items] == frames
     assert items[30].frame.timestamp == pytest.approx(items[5].frame.timestamp + 0.5, abs=1e-5)
+
+
+async def test_multicast_destination_on_loopback() -> None:
+    import socket
+    import struct
+
+    group, sock = "239.255.42.99", socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind(("", 0))
+    try:
+        mreq = struct.pack("4s4s", socket.inet_aton(group), socket.inet_aton("127.0.0.1"))
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+    except OSError as exc:
+        sock.close()
+        pytest.skip(f"cannot join a multicast group on loopback here: {exc}")
+    sock.setblocking(False)
+    loop = asyncio.get_running_loop()
+    port = sock.getsockname()[1]
+    source = open_source("synth:walk", rate=100, duration=0.2)
+    async with ReplayServer(source, (group, port), command_port=None, multicast_ttl=2) as srv:
+        got = [await asyncio.wait_for(loop.sock_recv(sock, 65536), 5) for _ in range(20)]
+        await srv.finished()
+    sock.close()
+    assert [parse_datagram(d).frame for d in got] == list(range(1, 21))
