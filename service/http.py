@@ -118,7 +118,7 @@ class WebServer:
             if denied is not None:
                 return denied
             try:
-                parse_query(parts.query)
+                self.publisher.check(parse_query(parts.query))
             except ClientMessageError as exc:
                 return conn.respond(HTTPStatus.BAD_REQUEST, f"bad subscription: {exc}\n")
             return None

@@ -120,6 +120,7 @@ class Publisher:
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.hello_text = dumps(hello)
+        self.joint_names = frozenset(hello.get("skeleton", {}).get("joints", ()))
         self.metrics = metrics
         self.sinks = list(sinks)
         self.max_clients = max_clients
@@ -219,11 +220,19 @@ class Publisher:
                 clients=len(self.clients),
             )
 
+    def check(self, subscription: Subscription) -> Subscription:
+        """``subscription`` if its joints are the skeleton's; raises ClientMessageError."""
+        joints = subscription.joints
+        if joints is not None and self.joint_names and not joints <= self.joint_names:
+            unknown = ", ".join(sorted(joints - self.joint_names))
+            raise ClientMessageError(f"joints: unknown joint(s) {unknown}")
+        return subscription
+
     async def _read_loop(self, client: Client) -> None:
         try:
             async for text in client.ws:
                 try:
-                    client.subscription = parse_client_message(text)
+                    client.subscription = self.check(parse_client_message(text))
                 except ClientMessageError as exc:
                     await client.ws.send(dumps({"type": "error", "message": str(exc)}))
                     continue

@@ -147,6 +147,9 @@ async def test_subscription_by_query_and_message() -> None:
             await narrow.send(json.dumps({"type": "subscribe", "colour": "red"}))
             err = await recv_json_type(narrow, "error")
             assert "colour" in err["message"]
+            await narrow.send(json.dumps({"type": "subscribe", "joints": ["tail"]}))
+            err = await recv_json_type(narrow, "error")
+            assert "tail" in err["message"]
             await narrow.send(json.dumps({"type": "subscribe", "subjects": ["body-1"]}))
             await asyncio.sleep(0.05)
             await task
@@ -189,10 +192,11 @@ async def test_max_rate_limits_a_client() -> None:
         sender.close()
 
 
-async def test_bad_query_is_refused_with_400() -> None:
+@pytest.mark.parametrize("query", ["max_rate_hz=-3", "joints=head,tail"])
+async def test_bad_query_is_refused_with_400(query: str) -> None:
     async with running_service() as svc:
         with pytest.raises(InvalidStatus) as info:
-            async with connect(svc.web.ws_url + "?max_rate_hz=-3"):
+            async with connect(svc.web.ws_url + "?" + query):
                 pass
         assert info.value.response.status_code == 400
 
