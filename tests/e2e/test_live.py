@@ -77,3 +77,35 @@ async def test_replay_to_serve_to_client_labels_match_truth(tmp_path) -> None:
     assert total > 0
     assert correct / total >= MIN_LABEL_ACCURACY, f"{correct}/{total} labels right"
     assert all(m["latency_ms"] >= 0 for m in messages)
+
+
+def _sum(text: str, name: str) -> float:
+    return sum(float(line.split()[-1]) for line in text.splitlines() if line.startswith(name + "{"))
+
+
+async def test_faulty_stream_is_counted_and_goes_on() -> None:
+    faults = "loss=0.02,dup=0.05,reorder=0.05,truncate=0.03,corrupt=0.05,junk=0.1"
+    source = open_source("synth:walk", rate=100.0, loop=True)
+    async with ReplayServer(
+        source, command_port=0, autostart=False, faults=faults, spin=0.0
+    ) as srv:
+        settings = service_settings(
+            controller="127.0.0.1", controller_port=srv.command_port, controller_output=True
+        )
+        messages: list[dict] = []
+        async with Service(settings) as service, client(service.web.ws_url) as ws:
+            json.loads(await ws.recv())
+            async with asyncio.timeout(20):
+                while len(messages) < 250:
+                    messages.append(json.loads(await ws.recv()))
+            _, text = await http_get(service.web.url + "metrics")
+        injected = srv.stats
+    for msg in messages:
+        validate(msg)
+    frames = [m["frame"] for m in messages]
+    assert frames == sorted(set(frames))  # no duplicate or reordered frame delivered
+    assert _sum(text, "somtrack_datagrams_invalid_total") > 0  # junk, truncated, corrupted
+    assert metric(text, "somtrack_frames_dropped_total", reason="duplicate") > 0
+    assert metric(text, "somtrack_frames_dropped_total", reason="reordered") > 0
+    assert metric(text, "somtrack_frames_dropped_total", reason="missed") > 0
+    assert injected.get("junk", 0) > 0
