@@ -29,7 +29,7 @@ from protocol.frames import (
     UnknownLine,
     hat_joystick,
 )
-from protocol.parser import READERS
+from protocol.readers import READERS
 
 U32 = 0xFFFFFFFF
 

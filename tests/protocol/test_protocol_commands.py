@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.commands import (
@@ -171,6 +171,7 @@ def test_stream_decoder_splits_and_reassembles() -> None:
     st.lists(st.sampled_from(["dtrack2 ok", "dtrack2 getmsg", "dtrack2 tracking start"])),
     st.integers(1, 7),
 )
+@settings(deadline=None)  # timing varies on a shared machine
 def test_stream_decoder_any_split(messages: list[str], step: int) -> None:
     stream = b"".join(encode_message(m) for m in messages)
     dec = MessageDecoder()
@@ -224,6 +225,7 @@ def test_firewall_hello() -> None:
 
 
 @given(st.binary(max_size=250))
+@settings(deadline=None)  # timing varies on a shared machine
 def test_decoding_arbitrary_bytes_raises_only_protocol_errors(data: bytes) -> None:
     for parse in (parse_reply, parse_command):
         with contextlib.suppress(ProtocolError):

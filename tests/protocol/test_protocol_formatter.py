@@ -56,6 +56,7 @@ def test_typical_frames_round_trip(frame: Frame) -> None:
 @given(st.binary(max_size=300))
 @example(b"fr 1\r\n6d 1 [0 1")
 @example(b"fr 1\r\n3d 1 [1 1e999][nan inf -inf]")
+@settings(deadline=None)  # timing varies on a shared machine
 def test_fuzz_arbitrary_bytes_give_a_frame_or_a_protocol_error(data: bytes) -> None:
     with contextlib.suppress(ProtocolError):
         assert isinstance(parse_datagram(data), Frame)
@@ -67,6 +68,7 @@ _ALPHABET = b"fr 3d6dcalst2gmjiov[]0123456789.-e \r\n\0"
 
 
 @given(st.lists(st.sampled_from([bytes([c]) for c in _ALPHABET]), max_size=200).map(b"".join))
+@settings(deadline=None)  # timing varies on a shared machine
 def test_fuzz_protocol_shaped_bytes(data: bytes) -> None:
     try:
         frame = parse_datagram(b"fr 1\r\n" + data)

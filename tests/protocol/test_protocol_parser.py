@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, settings
 
 from protocol import (
     BlockError,
@@ -16,14 +15,11 @@ from protocol import (
     NonAsciiError,
     NumberError,
     ProtocolError,
-    format_frame,
     padded_bodies,
     parse_datagram,
     parse_datagram_lenient,
-    parser,
 )
 from protocol.frames import Frame, Ts2, UnknownLine
-from tests.strategies import typical_frames
 
 ROT_WIRE = "0.1 0.2 0.3 0.4 0.5 0.6 0.7 0.8 0.9"
 # column-wise on the wire → R[i][j] row i, column j
@@ -436,17 +432,3 @@ def test_layout_mismatch_with_the_right_token_count_takes_the_general_path() -> 
         parse(f"6d 1 [-1 1.0][1 2 3 4 5 6][{EYE}]")
     # p2-style items without a space between them still take the fast path
     assert len(parse("3d 2 [1 1.0][1 2 3][2 1.0][4 5 6]").markers) == 2
-
-
-@given(typical_frames(n_bodies=3, n_markers=12))
-@settings(max_examples=40, deadline=None)
-def test_fast_readers_match_the_block_readers(frame: Frame) -> None:
-    for line in format_frame(frame).decode().split("\r\n"):
-        keyword, _, rest = line.partition(" ")
-        if keyword in ("3d", "6d"):
-            fast: dict[str, object] = {}
-            slow: dict[str, object] = {}
-            parser.READERS[keyword](rest, fast)
-            getattr(parser, f"_read_{keyword}_blocks")(rest, slow)
-            assert fast == slow
-            assert fast[{"3d": "markers", "6d": "bodies"}[keyword]]

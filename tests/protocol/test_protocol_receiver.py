@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import (
@@ -106,6 +106,7 @@ def test_bad_lines_are_reported_and_the_frame_still_delivered() -> None:
 
 
 @given(st.lists(st.binary(max_size=80) | st.integers(0, 50).map(dg), max_size=30))
+@settings(deadline=None)  # timing varies on a shared machine
 def test_feed_never_raises_and_counts_every_datagram(stream: list[bytes]) -> None:
     rx = Receiver()
     for data in stream:

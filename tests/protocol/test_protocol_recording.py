@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import Frame, Marker, format_frame, parse_datagram
@@ -147,5 +147,6 @@ def test_bad_truth_lines_name_their_line(tmp_path: Path, line: str) -> None:
         st.none() | st.dictionaries(st.integers(0, 10**6), st.text(max_size=8), max_size=5),
     )
 )
+@settings(deadline=None)  # timing varies on a shared machine
 def test_truth_json_round_trip(truth: TruthFrame) -> None:
     assert TruthFrame.from_json(truth.to_json()) == truth
