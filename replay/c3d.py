@@ -45,6 +45,7 @@ class MarkerMap:
     joints : joint name -> candidate labels, first present wins
     extras : labels emitted as unlabeled distractors
     fragments : also emit unlabeled fragments (``*N``)
+    up : the file's vertical axis (``"+z"``, or e.g. ``"+y"`` for y-up captures)
     """
 
     name: str
@@ -55,6 +56,7 @@ class MarkerMap:
     joints: dict[str, tuple[str, ...]]
     extras: tuple[str, ...]
     fragments: bool
+    up: str = "+z"
 
     def resolve(self, labels: list[str]) -> dict[str, int] | None:
         """joint (and ``head:k``) -> index into ``labels``; None if any of them is missing."""
@@ -112,6 +114,7 @@ def parse_map(doc: dict[str, Any], source: str) -> MarkerMap:
         head=(markers[0], markers[1], markers[2], markers[3]),
         head_offset=np.asarray(head.get("offset", [0.0, 0.0, 0.0]), np.float64),
         head_axes=axes,
+        up=_up(doc.get("up", "+z"), source),
         joints=joints,
         extras=tuple(str(x) for x in extras.get("markers", [])),
         fragments=bool(extras.get("fragments", False)),
@@ -119,6 +122,25 @@ def parse_map(doc: dict[str, Any], source: str) -> MarkerMap:
 
 
 _HEAD_DEFAULTS = (("right", "+x"), ("forward", "+y"), ("up", "+z"))
+
+
+def _up(text: str, source: str) -> str:
+    _axis(text, f"{source}: up")
+    return str(text).strip()
+
+
+def to_z_up(points: FloatArray, up: str) -> FloatArray:
+    """(..., 3) points from a file whose vertical axis is ``up`` to z-up (a proper rotation).
+
+    The rows are (successor of the up axis, up x that, up): for ``+y`` the new x, y, z are the
+    old z, x, y.
+    """
+    u = _axis(up, "up")
+    i = int(np.flatnonzero(u)[0])
+    r0 = np.eye(3)[(i + 1) % 3]
+    rot = np.stack([r0, np.cross(u, r0), u])
+    out: FloatArray = points @ rot.T
+    return out
 
 
 def builtin_maps() -> dict[str, MarkerMap]:
@@ -251,6 +273,8 @@ def c3d_take(
     head_cols = [where[f"head:{k}"] for k in range(4)]
     cols = [where[j] for j in joints] + extras + head_cols
     pts = data.points[:, cols]
+    if map_.up != "+z":
+        pts = to_z_up(pts, map_.up)
     if rate is not None and rate != data.rate:
         t, pts = resample(pts, data.rate, rate)
     else:

@@ -185,3 +185,20 @@ def test_convert_cli_writes_a_recording_and_truth(shared_data: Path, tmp_path: P
     src = open_source(str(out))
     assert src.rate == pytest.approx(60.0)
     assert [i.truth for i in src] == truths
+
+
+def test_y_up_files_are_turned_z_up(shared_data: Path) -> None:
+    from replay.c3d import to_z_up
+
+    data = _excerpt(shared_data / "cmu_85_02.c3d", 20)
+    vicon = load_map("vicon")
+    # The same capture stored y-up: the file's (x, y, z) are the room's (y, z, x).
+    y_up = data.points[..., [1, 2, 0]]
+    back = to_z_up(y_up, "+y")
+    np.testing.assert_allclose(back, data.points)
+    a = c3d_take(data, vicon)
+    b = c3d_take(dataclasses.replace(data, points=y_up), dataclasses.replace(vicon, up="+y"))
+    np.testing.assert_allclose(a.markers, b.markers, atol=1e-9)
+    np.testing.assert_allclose(a.body_rotations, b.body_rotations, atol=1e-9)
+    with pytest.raises(C3DError, match="axis must be one of"):
+        to_z_up(y_up, "up")
