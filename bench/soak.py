@@ -122,6 +122,8 @@ async def soak(minutes: float, rate: float, clients: int, log_dir: Path) -> int:
         await sending
         counts = await settle(svc.url, streamer.sent + streamer.foreign, within=30)
         stop.set()
+        for task in tasks:  # they wait in recv() for frames that no longer come
+            task.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
     finally:
         stop.set()
