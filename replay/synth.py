@@ -41,6 +41,7 @@ class Scenario:
     dropouts: bool = False
     arm_occlusion: bool = False
     ghosts: bool = False
+    head_dropouts: bool = False
     layout: str = "single"  # "single" | "circle" (walkers on one circle) | "quadrants"
 
 
@@ -76,6 +77,11 @@ _SCENARIOS: dict[str, Scenario] = {
         "four people in place (wave, reach, turn, device), one per quadrant",
         ("wave", "reach", "turn", "device"),
         layout="quadrants",
+    ),
+    "head-dropouts": Scenario(
+        "walk, the head 6DOF body lost for 0.1-0.6 s about every 4 s (from t = 2 s)",
+        ("walk",),
+        head_dropouts=True,
     ),
     "stress": Scenario(
         "walk with dropouts, the 2 s arm occlusion and ghosts together",
@@ -202,6 +208,8 @@ class Scene:
                 hidden[:, cols] |= self._dropouts(t, s)
             if self.spec.arm_occlusion:
                 hidden[:, cols] |= _arm_occlusion(t, s.body_id)
+            if self.spec.head_dropouts:
+                body_pos[self._head_dropouts(t, s), i] = np.nan  # the 6d line omits it
         markers[hidden] = np.nan
         if self.spec.ghosts:
             markers[:, -GHOST_SLOTS:] = self._ghosts(t, np.stack(joints_all, axis=1))
@@ -233,6 +241,20 @@ class Scene:
         if not len(t):
             return range(0)
         return range(int(t[0] // EVENT_BLOCK_S) - 1, int(t[-1] // EVENT_BLOCK_S) + 1)
+
+    def _head_dropouts(self, t: FloatArray, s: Subject) -> NDArray[np.bool_]:
+        """(T,) bool: the head body untracked for 0.1-0.6 s, ~0.25 times a second, from 2 s."""
+        hidden = np.zeros(len(t), bool)
+        for block in self._blocks(t):
+            rng = np.random.default_rng([self.seed, 7, s.body_id, block & 0x7FFFFFFF])
+            k = rng.poisson(0.25 * EVENT_BLOCK_S)
+            start = block * EVENT_BLOCK_S + rng.uniform(0, EVENT_BLOCK_S, k)
+            for a, b in zip(
+                start.tolist(), (start + rng.uniform(0.1, 0.6, k)).tolist(), strict=True
+            ):
+                if a >= 2.0:
+                    hidden[(t >= a) & (t < b)] = True
+        return hidden
 
     def _dropouts(self, t: FloatArray, s: Subject) -> NDArray[np.bool_]:
         """(T, 18) bool: random dropouts, ~0.25 per marker and second, 0.05-0.5 s each."""

@@ -33,7 +33,10 @@ def test_every_scenario_parses_and_truth_matches_ids(name: str) -> None:
         assert truth.frame == frame.frame
         assert set(truth.labels) | set(truth.ghosts) == set(ids)
         assert not set(truth.labels) & set(truth.ghosts)
-        assert {b.id for b in frame.bodies} == set(range(n_subjects))
+        if name == "head-dropouts":
+            assert {b.id for b in frame.bodies} <= {0}
+        else:
+            assert {b.id for b in frame.bodies} == set(range(n_subjects))
         if n_subjects > 1:
             assert truth.subjects is not None
             assert set(truth.subjects) == set(truth.labels)
@@ -191,3 +194,11 @@ def test_synth_is_fast_enough_to_stream() -> None:
     # Not a timing assertion: the stream must at least be endless and lazily generated.
     source = open_source("synth:walk", rate=300)
     assert len(list(itertools.islice(source, 1000))) == 1000
+
+
+def test_head_dropouts_lose_only_the_body() -> None:
+    items = _items("head-dropouts", 30.0)
+    lost = [not i.frame.bodies for i in items]
+    assert not any(lost[:120])  # tracked for the first 2 s
+    assert 0.02 < np.mean(lost) < 0.2
+    assert all(len(i.truth.labels) == 18 for i in items)  # type: ignore[union-attr]
