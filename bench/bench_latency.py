@@ -32,7 +32,7 @@ import numpy as np
 
 RATES = (50.0, 300.0)
 CLIENTS = (1, 50)
-SYSTEMS = ("relay", "service", "service-inline", "robust")
+SYSTEMS = ("relay", "service", "service-thread", "robust")
 WARMUP_S = 1.0
 _FRAME = re.compile(rb'"frame":(\d+)')
 _LAT = re.compile(rb'"latency_ms":([0-9.]+)')
@@ -86,7 +86,7 @@ async def _run_service(kind: str, rate: float, conn: Any) -> None:
             "udp": "127.0.0.1:0",
             "http": "127.0.0.1:0",
             "log_level": "error",
-            "tracker_thread": not kind.endswith("-inline"),
+            "tracker_thread": True if kind.endswith("-thread") else "auto",
             "rate_hz": rate,
         },
         environ={},
@@ -337,8 +337,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"load average before the run: {load} (other work on the machine skews p99)\n")
     print(
         f"synth:walk (1 subject, 18 markers), {args.seconds:g} s per run after {WARMUP_S:g} s "
-        "warm-up; service = pass-through tracker (tracker thread), service-inline = the same "
-        "run on the event loop, robust = the default tracker (thread).\n"
+        "warm-up; service = pass-through tracker (tracker_thread auto: it runs on the loop), "
+        "service-thread = the same forced onto the worker thread, robust = the default tracker "
+        "(auto: it runs on the thread).\n"
     )
     print(
         "| rate | clients | system | service p50 ms | service p99 ms | client p50 ms "

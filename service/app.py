@@ -72,7 +72,8 @@ class Service:
             self.publisher.publish,
             heads=settings.heads,
             allowlist=Allowlist(settings.allowlist),
-            threaded=settings.tracker_thread,
+            threaded=None if settings.tracker_thread == "auto" else bool(settings.tracker_thread),
+            budget=0.3 / (settings.rate_hz or 300.0),  # 30 % of a frame period
             clock=clock,
         )
         host, port = settings.http_address

@@ -48,9 +48,10 @@ def add_settings_arguments(parser: argparse.ArgumentParser) -> None:
             )
             continue
         choices = None
-        for cand in (annotation, *args):
-            if get_origin(cand) is Literal:
-                choices = list(get_args(cand))
+        literals = [a for a in (annotation, *args) if get_origin(a) is Literal]
+        others = [a for a in args if get_origin(a) is not Literal and a is not type(None)]
+        if literals and not others:
+            choices = list(get_args(literals[0]))
         parser.add_argument(
             flag,
             dest=name,

@@ -117,7 +117,11 @@ class Settings(BaseSettings):
     client_send_buffer: int = Field(
         256 * 1024, ge=0, description="kernel send buffer per client, bytes (0: OS autotuning)"
     )
-    tracker_thread: bool = Field(True, description="run the tracker in a worker thread")
+    tracker_thread: bool | Literal["auto"] = Field(
+        "auto",
+        description="run the tracker in a worker thread: true, false, or auto (the loop while "
+        "updates are fast, the thread otherwise)",
+    )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["kv", "json"] = "kv"
 

@@ -4,11 +4,14 @@ Theory of operation: :meth:`Pipeline.on_datagram` runs on the event loop for eve
 (allowlist, raw recording, lenient parse, counters) and puts the parsed frame into a
 :class:`LatestSlot`. The tracker takes the newest frame from the slot; a frame it never took is
 *stale*, dropped and counted (``frames_dropped_total{reason="stale"}``), so the hand-off never
-grows. With ``threaded=True`` (default) the tracker, the message building and the JSON encoding
-run in one worker thread, and only the finished frame comes back to the loop
-(``call_soon_threadsafe``), so a slow tracker cannot block the loop for longer than it takes to
-publish; with ``threaded=False`` they run in a loop callback (lower latency for a fast tracker;
-the loop then waits for every ``update``). The per-datagram path uses plain objects only.
+grows. With ``threaded=True`` the tracker, the message building and the JSON encoding run in one
+worker thread, and only the finished frame comes back to the loop (``call_soon_threadsafe``), so
+a slow tracker cannot block the loop for longer than it takes to publish; with
+``threaded=False`` they run in a loop callback (no thread hand-off: lower latency, fewer stale
+frames, but the loop waits for every ``update``). ``threaded=None`` (auto, the default) starts
+threaded (first updates may compile) and moves to the loop after ``FAST_RUN`` frames in a row
+that took at most half of ``budget`` seconds; any frame over ``budget`` moves it back to the
+thread at once. The per-datagram path uses plain objects only.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from service.tracking.types import FrameInput, SubjectState, Tracker, TrackResul
 T = TypeVar("T")
 _log = get_logger("pipeline")
 _STATE_NAMES = {int(s): s.name.lower() for s in SubjectState}
+FAST_RUN = 200  # frames in a row under budget/2 before auto mode tracks on the loop
 
 
 class RawSink(Protocol):
@@ -112,7 +116,8 @@ class Pipeline:
         heads: Iterable[int] = (),
         allowlist: Allowlist | None = None,
         recorder: RawSink | None = None,
-        threaded: bool = True,
+        threaded: bool | None = None,
+        budget: float = 0.001,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.tracker = tracker
@@ -122,7 +127,9 @@ class Pipeline:
         self.heads = np.array(sorted(set(heads)), np.int64)
         self.allowlist = allowlist or Allowlist()
         self.recorder = recorder
-        self.threaded = threaded
+        self.auto = threaded is None
+        self.threaded = True if threaded is None else threaded
+        self.budget = budget
         self.clock = clock
         self.ratelog = RateLimitedLog(_log, interval=5.0, clock=clock)
         self.last_datagram: float | None = None  # perf-counter time of the last good datagram
@@ -136,6 +143,8 @@ class Pipeline:
         self._drain_scheduled = False
         self._resets = 0
         self._resets_seen = 0
+        self._fast_run = 0  # auto mode: frames in a row that took <= budget / 2
+        self._elapsed = 0.0  # the last _track's time, s
         self.sequencer = Receiver()
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -143,8 +152,35 @@ class Pipeline:
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
         if self.threaded:
-            self._thread = threading.Thread(target=self._work, name="tracker", daemon=True)
-            self._thread.start()
+            self._start_worker()
+
+    def _start_worker(self) -> None:
+        self._thread = threading.Thread(target=self._work, name="tracker", daemon=True)
+        self._thread.start()
+
+    def _become_threaded(self) -> None:
+        """Auto mode, on the loop: an update took longer than the budget."""
+        self.threaded = True
+        self._fast_run = 0
+        self._start_worker()
+        log_event(
+            _log,
+            "tracker_mode",
+            mode="thread",
+            frame=self.last_frame,
+            elapsed_ms=round(self._elapsed * 1000, 3),
+        )
+
+    def _become_inline(self) -> None:
+        """Auto mode, on the loop, after the worker returned: updates are fast enough."""
+        if self._slot.closed:
+            return
+        self.threaded = False
+        self._thread = None
+        log_event(_log, "tracker_mode", mode="inline", frame=self.last_frame)
+        if not self._drain_scheduled and self._loop is not None:
+            self._drain_scheduled = True
+            self._loop.call_soon(self._drain)
 
     async def close(self) -> None:
         self._slot.close()
@@ -239,11 +275,15 @@ class Pipeline:
 
     def _drain(self) -> None:
         self._drain_scheduled = False
+        if self.threaded:  # switched while this callback waited
+            return
         item = self._slot.take(timeout=0)
         if item is not None:
             out = self._track(item)
             if out is not None:
                 self.publish(*out)
+            if self.auto and self._elapsed > self.budget:
+                self._become_threaded()
 
     def frame_rate(self, now: float | None = None, window: float = 1.0) -> float:
         """Datagrams with a frame per second over the last ``window`` seconds."""
@@ -267,14 +307,18 @@ class Pipeline:
                     return
                 continue
             out = self._track(item)
-            if out is not None:
-                try:
+            try:
+                if out is not None:
                     loop.call_soon_threadsafe(self.publish, *out)
-                except RuntimeError:  # loop closed during shutdown
+                if self.auto and self._fast_run >= FAST_RUN:
+                    loop.call_soon_threadsafe(self._become_inline)
                     return
+            except RuntimeError:  # loop closed during shutdown
+                return
 
     def _track(self, item: Pending) -> tuple[dict[str, Any], EncodedFrame] | None:
         metrics, clock = self.metrics, self.clock
+        start = clock()
         try:
             if item.resets != self._resets_seen:  # the source restarted: forget the subjects
                 self._resets_seen = item.resets
@@ -296,6 +340,8 @@ class Pipeline:
             self.tracker.reset()
             return None
         self._account(result)
+        self._elapsed = elapsed = clock() - start
+        self._fast_run = self._fast_run + 1 if elapsed <= self.budget / 2 else 0
         return message, encoded
 
     def _only_heads(self, inputs: FrameInput) -> FrameInput:

@@ -162,3 +162,61 @@ def test_pipeline_inline_counts_and_drops_stale_frames() -> None:
     assert 'somtrack_frames_dropped_total{reason="stale"} 2.0' in text
     assert 'somtrack_frames_dropped_total{reason="duplicate"} 1.0' in text
     assert "somtrack_datagrams_received_total 5.0" in text
+
+
+class CostlyTracker(FakeTracker):
+    """Advances a fake clock by ``cost`` seconds per update."""
+
+    def __init__(self, skeleton, now: list[float]) -> None:
+        super().__init__(skeleton)
+        self.now = now
+        self.cost = 0.0
+
+    def update(self, frame):
+        self.now[0] += self.cost
+        return super().update(frame)
+
+
+async def test_auto_mode_moves_between_thread_and_loop() -> None:
+    import asyncio
+
+    from service import pipeline as pipeline_mod
+
+    skeleton = load_skeleton("paper-19")
+    now = [0.0]
+    tracker = CostlyTracker(skeleton, now)
+    published: list[int] = []
+    done = asyncio.Event()
+
+    def publish(message, encoded) -> None:
+        published.append(message["frame"])
+        done.set()
+
+    pipe = Pipeline(
+        tracker,
+        skeleton,
+        Metrics(),
+        publish,
+        threaded=None,
+        budget=0.001,
+        clock=lambda: now[0],
+    )
+    pipe.start()
+    assert pipe.threaded  # auto starts on the worker thread
+
+    async def feed(first: int, n: int) -> None:
+        for fr in range(first, first + n):
+            done.clear()
+            pipe.on_datagram(make_datagram(fr), ("127.0.0.1", 1), 0.0, 0.0)
+            await asyncio.wait_for(done.wait(), 5)  # one at a time: nothing goes stale
+            assert published[-1] == fr
+
+    await feed(1, pipeline_mod.FAST_RUN + 5)
+    assert not pipe.threaded  # fast updates: tracked on the loop now
+    tracker.cost = 0.005  # over budget
+    await feed(1000, 1)
+    assert pipe.threaded  # back on the thread at once
+    tracker.cost = 0.0
+    await feed(1001, 3)
+    assert published[-1] == 1003
+    await pipe.close()
