@@ -123,6 +123,7 @@ class Scene:
     subjects: list[Subject] = field(init=False)
     spec: Scenario = field(init=False)
     _noise_cache: tuple[int, FloatArray] | None = field(init=False, default=None, repr=False)
+    _stray: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.scenario not in _SCENARIOS:
@@ -133,6 +134,9 @@ class Scene:
             raise ScenarioError(f"place must be 'center' or 'random', got {self.place!r}")
         self.spec = _SCENARIOS[self.scenario]
         self.subjects = self._make_subjects()
+        rng = np.random.default_rng([self.seed, 5])  # the stray marker: somewhere in the room
+        x, y = (rng.uniform(-0.45, 0.45, 2) * VOLUME_MM[:2]).tolist()
+        self._stray = np.array([x, y, rng.uniform(0.0, 1200.0)])
 
     def _make_subjects(self) -> list[Subject]:
         rng = np.random.default_rng([self.seed, 1])
@@ -247,28 +251,17 @@ class Scene:
         hidden = np.zeros(len(t), bool)
         for block in self._blocks(t):
             rng = np.random.default_rng([self.seed, 7, s.body_id, block & 0x7FFFFFFF])
-            k = rng.poisson(0.25 * EVENT_BLOCK_S)
-            start = block * EVENT_BLOCK_S + rng.uniform(0, EVENT_BLOCK_S, k)
-            for a, b in zip(
-                start.tolist(), (start + rng.uniform(0.1, 0.6, k)).tolist(), strict=True
-            ):
-                if a >= 2.0:
-                    hidden[(t >= a) & (t < b)] = True
+            hidden |= _gaps(t, rng, block, (0.1, 0.6), not_before=2.0)
         return hidden
 
     def _dropouts(self, t: FloatArray, s: Subject) -> NDArray[np.bool_]:
-        """(T, 18) bool: random dropouts, ~0.25 per marker and second, 0.05-0.5 s each."""
-        per = len(JOINTS) - 1
-        hidden = np.zeros((len(t), per), bool)
+        """(T, 18) bool: random dropouts, ~0.25 per marker and second, 0.05-0.5 s each, from
+        1 s (all markers are visible for the first second)."""
+        hidden = np.zeros((len(t), len(JOINTS) - 1), bool)
         for block in self._blocks(t):
             rng = np.random.default_rng([self.seed, 3, s.body_id, block & 0x7FFFFFFF])
-            count = rng.poisson(0.25 * EVENT_BLOCK_S, per)
-            for slot, k in enumerate(count.tolist()):
-                start = block * EVENT_BLOCK_S + rng.uniform(0, EVENT_BLOCK_S, k)
-                end = start + rng.uniform(0.05, 0.5, k)
-                for a, b in zip(start.tolist(), end.tolist(), strict=True):
-                    if a >= 1.0:  # markers are all visible for the first second
-                        hidden[(t >= a) & (t < b), slot] = True
+            for slot in range(hidden.shape[1]):
+                hidden[:, slot] |= _gaps(t, rng, block, (0.05, 0.5), not_before=1.0)
         return hidden
 
     def _ghosts(self, t: FloatArray, joints: FloatArray) -> FloatArray:
@@ -293,9 +286,8 @@ class Scene:
                     offset = direction / np.linalg.norm(direction) * rng.uniform(30.0, 120.0)
                     sel = (t >= at) & (t < end)
                     out[sel, slot] = joints[sel, who, joint] + offset
-                    out[sel, slot, 2] = np.abs(
-                        out[sel, slot, 2]
-                    )  # reflections stay above the floor
+                    # Reflections stay above the floor.
+                    out[sel, slot, 2] = np.abs(out[sel, slot, 2])
                     at = end + rng.uniform(0.1, 1.0)
             flicker_at = b0 + rng.uniform(0, EVENT_BLOCK_S)
             flicker = (t >= flicker_at) & (t < flicker_at + rng.uniform(0.05, 0.2))
@@ -303,14 +295,29 @@ class Scene:
             out[sel, -1] = self._stray
         return out
 
-    @property
-    def _stray(self) -> FloatArray:
-        rng = np.random.default_rng([self.seed, 5])
-        x, y = (rng.uniform(-0.45, 0.45, 2) * VOLUME_MM[:2]).tolist()
-        return np.array([x, y, rng.uniform(0.0, 1200.0)])
-
 
 GHOST_SLOTS = 3  # two short-lived reflections + one persistent stray: 0-3 ghosts a frame
+GAPS_PER_S = 0.25  # dropouts (of a marker, or of the head body) per second
+
+
+def _gaps(
+    t: FloatArray,
+    rng: np.random.Generator,
+    block: int,
+    length: tuple[float, float],
+    not_before: float,
+) -> NDArray[np.bool_]:
+    """(T,) bool: Poisson(GAPS_PER_S) gaps starting in event ``block``, each U(*length) s long;
+    gaps starting before ``not_before`` s are skipped (they are drawn all the same, so later
+    blocks do not depend on it)."""
+    hidden = np.zeros(len(t), bool)
+    k = rng.poisson(GAPS_PER_S * EVENT_BLOCK_S)
+    start = block * EVENT_BLOCK_S + rng.uniform(0, EVENT_BLOCK_S, k)
+    end = start + rng.uniform(*length, k)
+    for a, b in zip(start.tolist(), end.tolist(), strict=True):
+        if a >= not_before:
+            hidden[(t >= a) & (t < b)] = True
+    return hidden
 
 
 def _arm_occlusion(t: FloatArray, body_id: int) -> NDArray[np.bool_]:
