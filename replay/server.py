@@ -21,7 +21,7 @@ import asyncio
 import contextlib
 import ipaddress
 import socket
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -37,6 +37,7 @@ from replay.pacing import Clock, Pacer, Sleep
 from replay.sources import Source
 
 RESYNC_S = 0.5  # s late: re-anchor instead of bursting out the backlog (a stalled host)
+LATENESS_WINDOW = 100_000  # frames kept for the timing percentiles (~5.5 min at 300 Hz)
 
 
 class _SenderProtocol(asyncio.DatagramProtocol):
@@ -104,7 +105,9 @@ class ReplayServer:
         self._duration = duration
         self._pacer = Pacer(clock, sleep, spin)
         self._counts: Counter[str] = Counter()
-        self._lateness: list[float] = []
+        # Recent wake-up errors (s) for the percentiles; bounded, the stream may run for days.
+        self._lateness: deque[float] = deque(maxlen=LATENESS_WINDOW)
+        self._late_max = 0.0
         self._tracking_changed = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._tcp: asyncio.Server | None = None
@@ -189,13 +192,14 @@ class ReplayServer:
     @property
     def stats(self) -> dict[str, float]:
         """Counts per kind (frames, sent, loss, dup, ..., junk, hello, commands, send_errors)
-        plus the sender's own timing error: ``late_ms_p50/p99/max`` (wake-up after deadline)."""
+        plus the sender's own timing error, wake-up after deadline: ``late_ms_p50/p99`` over
+        the last LATENESS_WINDOW frames, ``late_ms_max`` over the whole run."""
         out: dict[str, float] = dict(self.injector.stats + self._counts)
         if self._lateness:
             late = np.asarray(self._lateness) * 1000.0
             out["late_ms_p50"] = float(np.percentile(late, 50))
             out["late_ms_p99"] = float(np.percentile(late, 99))
-            out["late_ms_max"] = float(late.max())
+            out["late_ms_max"] = self._late_max * 1000.0
         return out
 
     def summary(self) -> str:
@@ -237,6 +241,7 @@ class ReplayServer:
                 anchor, deadline = (woke, item.timestamp), woke
             else:
                 self._lateness.append(woke - deadline)
+                self._late_max = max(self._late_max, woke - deadline)
             for send in self.injector.plan(item.datagram, item.timestamp):
                 if send.delay:
                     await self._pacer.wait_until(deadline + send.delay)
