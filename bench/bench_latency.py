@@ -32,7 +32,7 @@ import numpy as np
 
 RATES = (50.0, 300.0)
 CLIENTS = (1, 50)
-SYSTEMS = ("relay", "service", "service-thread", "robust")
+SYSTEMS = ("relay", "service-auto", "service-thread", "robust")
 WARMUP_S = 1.0
 _FRAME = re.compile(rb'"frame":(\d+)')
 _LAT = re.compile(rb'"latency_ms":([0-9.]+)')
@@ -86,7 +86,7 @@ async def _run_service(kind: str, rate: float, conn: Any) -> None:
             "udp": "127.0.0.1:0",
             "http": "127.0.0.1:0",
             "log_level": "error",
-            "tracker_thread": True if kind.endswith("-thread") else "auto",
+            "tracker_thread": "auto" if kind.endswith("-auto") else True,
             "rate_hz": rate,
         },
         environ={},
@@ -337,9 +337,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"load average before the run: {load} (other work on the machine skews p99)\n")
     print(
         f"synth:walk (1 subject, 18 markers), {args.seconds:g} s per run after {WARMUP_S:g} s "
-        "warm-up; service = pass-through tracker (tracker_thread auto: it runs on the loop), "
-        "service-thread = the same forced onto the worker thread, robust = the default tracker "
-        "(auto: it runs on the thread).\n"
+        "warm-up; service-* = pass-through tracker with tracker_thread auto (it ends up on the "
+        "loop) or true (the default), robust = the default tracker (thread).\n"
     )
     print(
         "| rate | clients | system | service p50 ms | service p99 ms | client p50 ms "
@@ -355,8 +354,8 @@ def main(argv: list[str] | None = None) -> None:
                     f"{r['c50']:.3f} | {r['c99']:.3f} | {r['delivered']:.1f} | {r['cpu']:.0f} |",
                     flush=True,
                 )
-            gap = rows["service"]["p99"] - rows["relay"]["p99"]
-            print(f"| | | *service p99 - relay p99* | | {gap:+.3f} | | | | |", flush=True)
+            gap = rows["service-thread"]["p99"] - rows["relay"]["p99"]
+            print(f"| | | *service-thread p99 - relay p99* | | {gap:+.3f} | | | | |", flush=True)
 
 
 if __name__ == "__main__":

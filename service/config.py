@@ -118,9 +118,9 @@ class Settings(BaseSettings):
         256 * 1024, ge=0, description="kernel send buffer per client, bytes (0: OS autotuning)"
     )
     tracker_thread: bool | Literal["auto"] = Field(
-        "auto",
-        description="run the tracker in a worker thread: true, false, or auto (the loop while "
-        "updates are fast, the thread otherwise)",
+        True,
+        description="run the tracker in a worker thread: true, false, or auto (the event loop "
+        "while updates are fast, the thread otherwise)",
     )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["kv", "json"] = "kv"

@@ -8,7 +8,7 @@ grows. With ``threaded=True`` the tracker, the message building and the JSON enc
 worker thread, and only the finished frame comes back to the loop (``call_soon_threadsafe``), so
 a slow tracker cannot block the loop for longer than it takes to publish; with
 ``threaded=False`` they run in a loop callback (no thread hand-off: lower latency, fewer stale
-frames, but the loop waits for every ``update``). ``threaded=None`` (auto, the default) starts
+frames, but the loop waits for every ``update``). ``threaded=None`` (auto) starts
 threaded (first updates may compile) and moves to the loop after ``FAST_RUN`` frames in a row
 that took at most half of ``budget`` seconds; any frame over ``budget`` moves it back to the
 thread at once. The per-datagram path uses plain objects only.
@@ -116,7 +116,7 @@ class Pipeline:
         heads: Iterable[int] = (),
         allowlist: Allowlist | None = None,
         recorder: RawSink | None = None,
-        threaded: bool | None = None,
+        threaded: bool | None = True,
         budget: float = 0.001,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
