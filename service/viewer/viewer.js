@@ -220,7 +220,7 @@ function connect() {
     state.connected = false;
     setConn("closed", `disconnected, retrying in ${(backoff / 1000).toFixed(1)} s`);
     setTimeout(connect, backoff);
-    backoff = Math.min(backoff * 2, 5000); // the service restarts: come back by ourselves
+    backoff = Math.min(backoff * 2, 2000); // the service restarts: come back by ourselves
   };
 }
 

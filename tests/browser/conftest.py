@@ -19,10 +19,15 @@ def browser() -> Iterator[Any]:
         yield b
 
 
+TOKEN = "s3cret"
+
+
 @pytest.fixture(scope="module")
 def demo() -> Iterator[Demo]:
-    # pages served from elsewhere (the browser client example) need their origin allowed
-    with live_demo(env={"SOMTRACK_ALLOWED_ORIGINS": "*"}) as d:
+    # pages served from elsewhere (the browser client example) need their origin allowed; the
+    # token makes every page pass ?token= on, as it must on a service that has one
+    env = {"SOMTRACK_ALLOWED_ORIGINS": "*", "SOMTRACK_TOKEN": TOKEN}
+    with live_demo(env=env) as d:
         d.wait_tracking()
         yield d
 

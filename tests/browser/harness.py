@@ -78,6 +78,11 @@ class Demo:
         self.url, self.ws_url = urls["viewer"], urls["websocket"]
         self.http = self.url.removeprefix("http://").rstrip("/")  # the port it got, for restarts
 
+    @property
+    def token_query(self) -> str:
+        token = self.env.get("SOMTRACK_TOKEN")
+        return f"?token={token}" if token else ""
+
     def health(self) -> dict[str, Any]:
         with urllib.request.urlopen(self.url + "healthz", timeout=5) as response:
             return dict(json.loads(response.read()))
@@ -90,11 +95,15 @@ class Demo:
             "a subject tracking",
         )
 
-    def stop(self) -> None:
+    def stop(self, *, kill: bool = False) -> None:
+        """SIGTERM (a clean shutdown, clients get 1001) or, with ``kill``, SIGKILL (a crash)."""
         proc, self.proc = self.proc, None
         if proc is None:
             return
-        proc.terminate()
+        if kill:
+            proc.kill()
+        else:
+            proc.terminate()
         try:
             proc.wait(10)
         except subprocess.TimeoutExpired:

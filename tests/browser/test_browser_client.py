@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import threading
+import urllib.parse
 from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -32,7 +33,8 @@ def examples_url() -> Iterator[str]:
 
 
 def test_browser_client_subscribes_to_two_joints(demo: Demo, page: Any, examples_url: str) -> None:
-    page.goto(f"{examples_url}/browser_client.html?ws={demo.ws_url}&joints=l_wrist,r_wrist")
+    ws = urllib.parse.quote(demo.ws_url + demo.token_query, safe="")
+    page.goto(f"{examples_url}/browser_client.html?ws={ws}&joints=l_wrist,r_wrist")
     page.wait_for_function("() => (window.somtrackFrames || []).length >= 10", timeout=60_000)
     assert page.inner_text("#status") == "open"
     # frames sent before the service applied the subscription may carry everything: check the

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from harness import ROOT, Demo, count_colours, live_demo
+from harness import ROOT, Demo, count_colours
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -25,7 +25,7 @@ def wait_tracking(page: Any, frames: int = 30) -> None:
 
 
 def test_viewer_draws_the_live_skeleton(demo: Demo, page: Any) -> None:
-    page.goto(demo.url)
+    page.goto(demo.url + demo.token_query)
     wait_tracking(page)
     page.wait_for_timeout(500)  # a few more frames and the panel's 250 ms refresh
 
@@ -67,9 +67,9 @@ def test_viewer_draws_the_live_skeleton(demo: Demo, page: Any) -> None:
 
 
 def test_viewer_reconnects_when_the_service_restarts(demo: Demo, page: Any) -> None:
-    page.goto(demo.url)
+    page.goto(demo.url + demo.token_query)
     wait_tracking(page, frames=5)
-    demo.stop()
+    demo.stop(kill=True)  # a crash: the kernel closes its sockets
     page.wait_for_function("() => !window.somtrackViewer.connected", timeout=10_000)
     assert page.get_attribute("#conn", "data-state") in ("closed", "connecting")
     before = page.evaluate("window.somtrackViewer.frames")
@@ -83,12 +83,13 @@ def test_viewer_reconnects_when_the_service_restarts(demo: Demo, page: Any) -> N
     assert page.errors == []
 
 
-def test_viewer_passes_the_token_on(page: Any) -> None:
-    with live_demo(env={"SOMTRACK_TOKEN": "s3cret"}) as demo:
-        page.goto(demo.url + "?token=s3cret")
-        page.wait_for_function("() => window.somtrackViewer.frames > 0", timeout=60_000)
-        page.wait_for_function("() => window.somtrackViewer.dropped !== null", timeout=10_000)
-        page.goto(demo.url)  # without it the stream is refused and the page keeps retrying
-        page.wait_for_timeout(1500)
-        assert page.evaluate("window.somtrackViewer.frames") == 0
-        assert page.get_attribute("#conn", "data-state") != "open"
+def test_viewer_passes_the_token_on(demo: Demo, page: Any) -> None:
+    page.goto(demo.url + demo.token_query)
+    page.wait_for_function(
+        "() => window.somtrackViewer.frames > 0 && window.somtrackViewer.dropped !== null",
+        timeout=60_000,
+    )
+    page.goto(demo.url)  # without it the stream is refused and the page keeps retrying
+    page.wait_for_timeout(1500)
+    assert page.evaluate("window.somtrackViewer.frames") == 0
+    assert page.get_attribute("#conn", "data-state") != "open"

@@ -82,7 +82,7 @@ def test_python_client_reconnects_after_a_restart(demo: Demo) -> None:
 
     try:
         wait_for(lambda s: not s.startswith("#"))
-        demo.stop()
+        demo.stop(kill=True)  # a crash: the kernel closes its sockets
         wait_for(lambda s: s.startswith("# connection lost"))
         demo.start()
         wait_for(lambda s: s.startswith("# connected"))
