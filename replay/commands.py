@@ -179,15 +179,15 @@ def parse_address(text: str, what: str = "--to") -> tuple[str, int]:
     return host, int(port)
 
 
-def _open(args: argparse.Namespace, *, loop: bool) -> Any:
-
+def _open(spec: str, args: argparse.Namespace, *, loop: bool) -> Source:
+    """``spec`` opened with the shared source options of ``args``. Raises UsageError."""
     if args.rate is not None and not args.rate > 0:
         raise UsageError(f"--rate must be > 0 Hz, got {args.rate:g}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 s, got {args.duration:g}")
     try:
         return open_source(
-            args.source,
+            spec,
             rate=args.rate,
             seed=args.seed,
             loop=loop,
@@ -240,7 +240,7 @@ def run_replay(args: argparse.Namespace) -> int:
         faults = parse_faults(args.faults)
     except FaultSpecError as exc:
         raise UsageError(str(exc)) from None
-    source = _open(args, loop=args.loop)
+    source = _open(args.source, args, loop=args.loop)
     if args.realtime:
         print(f"somtrack replay: {raise_priority()}", flush=True)
     if args.truth and not source.has_truth:
@@ -302,14 +302,13 @@ def run_convert(args: argparse.Namespace) -> int:
     """``somtrack convert``: write IN as a .dtrack recording (+ truth)."""
     from protocol.recording import RecordingWriter, TruthWriter
 
-    args.source = args.input
     if not args.output.endswith(".dtrack"):
         raise UsageError(f"OUT must end in .dtrack, got {args.output!r}")
     if args.input.startswith("synth:") and args.duration is None:
         raise UsageError("a synth: source is endless: give --duration S")
     if args.input.endswith(".dtrack"):
         raise UsageError("IN is already a .dtrack recording; convert reads .c3d files or synth:")
-    source = _open(args, loop=False)
+    source = _open(args.input, args, loop=False)
     count = 0
     try:
         with RecordingWriter(args.output) as rec, contextlib.ExitStack() as stack:
