@@ -43,6 +43,7 @@ class Params:
     symmetry_mm: float = 25.0  # ... + 25 mm
     commit_frames: int = 3  # same solution this many frames before committing / re-identifying
     reid_margin: float = 3.0  # "clearly better": by more than this much cost
+    reid_same_joints: bool = False  # re-identify only by permuting markers among seen joints
     learn_window_s: float = 2.0  # memory of the online bone / noise estimates
     lost_after_s: float = 1.0  # nothing seen this long: start over
 

@@ -361,6 +361,7 @@ class RobustTracker:
             p.unary_cap, p.id_bonus, p.kmax_track,
         )  # fmt: skip
         _reserve_continued(cidx, unary, ids, subj.motion.last_id, p.id_bonus)
+        _within_reach(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         occluded = np.isfinite(subj.motion.seen_t) & ((t - subj.motion.seen_t) > 1.5 * dt)
@@ -417,6 +418,8 @@ class RobustTracker:
         counts: dict[tuple[int, ...], int] = {}
         adopt = midx.copy()
         for hyb in _relabelings(midx, fidx):
+            if self.params.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0):
+                continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
             cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
@@ -444,7 +447,10 @@ class RobustTracker:
         subj.motion.update(t, meas, seen, mid, pred, head_rot, self.topo, p, max(alpha, 0.05))
         keep_bones(subj.motion.pos, seen, self.topo.parents, self.topo.child_start,
                    self.topo.child_list, subj.bones.mean, KEEP_BONES_ITERATIONS)  # fmt: skip
-        self._learn(subj, meas, seen)
+        # Learn lengths only from joints the state-free solve labels the same way: a swap that
+        # tracking keeps (ankle/foot) must not teach the bones its own lengths.
+        trusted = seen & (agree | (np.arange(seen.shape[0]) == 0))
+        self._learn(subj, meas, trusted)
         subj.streak = np.where(seen, subj.streak + 1, 0)
         if seen[1:].any():
             subj.last_seen_any = t
@@ -666,6 +672,40 @@ def _relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
         if ok:
             out.append(hyb)
     return out
+
+
+def _within_reach(
+    cidx: IntArray,
+    unary: FloatArray,
+    markers: FloatArray,
+    pred: FloatArray,
+    recent: BoolArray,
+    topo: Topology,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+) -> None:
+    """Forbid candidates no stretch of the limb can reach (triangle inequality, in place).
+
+    A joint is at most the sum of the bone lengths (+ their tolerances) away from its nearest
+    ancestor seen last frame (the head at worst); an occluded foot's gate may have grown to
+    the whole body, but it cannot take a shoulder marker.
+    """
+    tol = bone_sig * 3.0
+    for j in range(1, cidx.shape[0]):
+        if recent[j]:
+            continue
+        k = j
+        span = 0.0
+        while k != 0 and not (recent[k] and k != j):
+            span += bone_len[k] + tol[k]
+            k = int(topo.parents[k])
+        real = cidx[j] >= 0
+        if not real.any():
+            continue
+        d = np.linalg.norm(markers[cidx[j, real]] - pred[k], axis=1)
+        row = unary[j]
+        sel = np.flatnonzero(real)
+        row[sel[d > span]] = np.inf
 
 
 def _reserve_continued(

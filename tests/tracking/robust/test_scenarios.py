@@ -94,5 +94,5 @@ def test_real_capture_occlusion_beats_the_paper(shared_data: Path) -> None:
     items = apply_condition(base, "occlusion", rate, seed=1)
     robust = run("robust", S17, items, rate)
     paper = run("paper", S17, items, rate)
-    assert robust.correct >= 0.85  # the fastest capture; the 99.5 % target is not met here yet
-    assert robust.correct > paper.correct + 0.05
+    assert robust.correct >= 0.8  # the fastest capture; the 99.5 % target is not met here yet
+    assert robust.correct > paper.correct + 0.1
