@@ -130,3 +130,13 @@ async def test_serve_port_in_use_is_one_line_exit_2() -> None:
     lines = [line for line in err.decode().splitlines() if not line.startswith("ts=")]
     assert len(lines) == 1
     assert "cannot start" in lines[0]
+
+
+async def test_demo_stops_cleanly_on_ctrl_c() -> None:
+    proc = await start("demo", "--http", "127.0.0.1:0", "--tracker", "paper")
+    assert proc.stdout is not None
+    await wait_line(proc.stdout, r"websocket: ws://")
+    await asyncio.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    assert await asyncio.wait_for(proc.wait(), 20) == 0
+    assert "stopped after" in (await proc.stdout.read()).decode()

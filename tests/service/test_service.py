@@ -310,3 +310,29 @@ async def test_multicast_group_on_loopback() -> None:
                 await asyncio.sleep(0.01)
             assert (await next_frame(ws))["frame"] >= 1
         sender.close()
+
+
+async def test_healthz_source_not_alive_after_a_second_of_silence() -> None:
+    import time
+
+    now = [time.perf_counter()]
+    skeleton = load_skeleton("paper-19")
+    from svc_helpers import service_settings
+
+    from service.app import Service
+
+    service = Service(service_settings(), tracker=FakeTracker(skeleton), clock=lambda: now[0])
+    async with service:
+        sender = UdpSender(service.udp_address)
+        async with connect(service.web.ws_url) as ws:
+            await recv_json(ws)
+            sender.send(make_datagram(1))
+            await next_frame(ws)
+        assert service.health()["source"]["alive"] is True
+        now[0] += 0.9
+        assert service.health()["source"]["alive"] is True
+        now[0] += 0.2  # 1.1 s without a datagram
+        health = service.health()
+        assert health["source"]["alive"] is False
+        assert health["status"] == "no_source"
+        sender.close()
