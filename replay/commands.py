@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import os
 import signal
+import socket
 import sys
 from typing import Any
 
@@ -268,6 +269,9 @@ async def _replay(
     )
     try:
         await server.start()
+    except socket.gaierror as exc:  # an OSError too, but not a port problem
+        await server.close()
+        raise UsageError(f"--to {args.to}: cannot resolve the host ({exc.strerror})") from None
     except OSError as exc:
         await server.close()
         raise UsageError(

@@ -142,6 +142,13 @@ class ReplayServer:
             family=family,
         )
         self._udp = udp
+        # Resolve a host name once here: sendto() would look it up again for every datagram.
+        for channel, dest in self.controller.channels.items():
+            if dest is not None:
+                infos = await loop.getaddrinfo(
+                    dest[0], dest[1], family=family, type=socket.SOCK_DGRAM
+                )
+                self.controller.channels[channel] = (str(infos[0][4][0]), dest[1])
         sock = udp.get_extra_info("socket")
         self.sender_port = int(sock.getsockname()[1])
         if family == socket.AF_INET:

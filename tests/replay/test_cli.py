@@ -34,6 +34,11 @@ def test_list_names_every_scenario(capsys: pytest.CaptureFixture[str]) -> None:
         (["replay", "synth:walk", "--faults", "loss=1.5"], "probability must be in"),
         (["replay", "synth:walk", "--faults", "drop=0.1"], "KIND one of"),
         (["replay", "synth:walk", "--command-port", "99999"], "--command-port must be in"),
+        (
+            ["replay", "synth:walk", "--to", "no-such-host.invalid:5000"]
+            + ["--command-port", "0", "--sender-port", "0"],
+            "cannot resolve the host",
+        ),
         (["convert", "synth:walk", "x.dtrack"], "give --duration"),
         (["convert", "synth:walk", "x.txt", "--duration", "1"], "OUT must end in .dtrack"),
     ],
