@@ -60,7 +60,8 @@ class Metrics:
         )
         self.frame_latency = Histogram(
             f"{p}_frame_latency_seconds",
-            "datagram receipt -> frame message sent",
+            "datagram receipt -> frame written: once a frame for the last direct write of its "
+            "fan-out, and once per send to a client that was behind",
             buckets=LATENCY_BUCKETS,
             registry=r,
         )

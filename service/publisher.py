@@ -149,6 +149,7 @@ class Publisher:
         cache: dict[tuple[object, ...], EncodedFrame] = {EVERYTHING.content_key: encoded}
         dropped = 0
         clock, metrics = self.clock, self.metrics
+        last_latency = -1.0  # of the fan-out's last direct write: one histogram sample a frame
         for client in self.clients:
             sub = client.subscription
             enc = cache.get(sub.content_key)
@@ -163,16 +164,16 @@ class Publisher:
                 if not self._due(client, now):
                     metrics.ws_dropped("rate_limit")
                     continue
-                data, latency = enc.render(now)
+                data, last_latency = enc.render(now)
                 broadcast((ws,), data, text=True)  # a write, no await: flow control is above
                 client.sent += 1
-                if latency >= 0:
-                    metrics.frame_latency.observe(latency)
                 continue
             if client.slot is not None:
                 dropped += 1
             client.slot = enc
             client.wake.set()
+        if last_latency >= 0:
+            metrics.frame_latency.observe(last_latency)
         if dropped:
             self.metrics.ws_dropped("slow_client", dropped)
         self.frames_published += 1
