@@ -35,8 +35,10 @@ def test_list_names_every_scenario(capsys: pytest.CaptureFixture[str]) -> None:
         (["replay", "synth:walk", "--faults", "drop=0.1"], "KIND one of"),
         (["replay", "synth:walk", "--command-port", "99999"], "--command-port must be in"),
         (
-            ["replay", "synth:walk", "--to", "no-such-host.invalid:5000"]
-            + ["--command-port", "0", "--sender-port", "0"],
+            [
+                *("replay", "synth:walk", "--to", "no-such-host.invalid:5000"),
+                *("--command-port", "0", "--sender-port", "0"),
+            ],
             "cannot resolve the host",
         ),
         (["convert", "synth:walk", "x.dtrack"], "give --duration"),
