@@ -409,7 +409,10 @@ class RobustTracker:
         axis = self._axis(head_rot)
         reinit = 0
         # Re-identification: the state-free labeling, compared on joints both labelings see.
-        fprob = self._free_problem(subj, markers, available, head_pos, head_rot)
+        # Only markers some chain could reach from this head take part (others' people).
+        span = float(np.max(self.topo.paths @ (subj.bones.mean + 3.0 * subj.bones.sigma(p))))
+        near = available & (np.sum((markers - head_pos) ** 2, axis=1) <= span * span)
+        fprob = self._free_problem(subj, markers, near, head_pos, head_rot)
         fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
         fidx = assigned_markers(fprob, fslots)
         fidx[0] = -1
