@@ -182,13 +182,21 @@ async def test_max_rate_limits_a_client() -> None:
                     frames.append(await next_frame(slow))
 
             reader = asyncio.create_task(collect())
-            await pump(sender, 1, 100, period=0.005)  # 0.5 s at ~200 Hz
+            loop = asyncio.get_running_loop()
+            started = loop.time()
+            await pump(sender, 1, 100, period=0.005)  # ~0.5 s at ~200 Hz
             await asyncio.sleep(0.1)
+            elapsed = loop.time() - started
             reader.cancel()
-            # 10 Hz over ~0.6 s: a handful, not 100 (generous bounds; not a timing test)
-            assert 2 <= len(frames) <= 15
+            # at most 10 a second (+1 for the first), however long the pump took
+            assert 1 <= len(frames) <= 10 * elapsed + 1
+            (client,) = svc.publisher.clients
         _, text = await http_get(svc.web.url + "metrics")
-        assert metric(text, "somtrack_ws_messages_dropped_total", reason="rate_limit") > 50
+        limited = metric(text, "somtrack_ws_messages_dropped_total", reason="rate_limit")
+        behind = metric(text, "somtrack_ws_messages_dropped_total", reason="slow_client")
+        # every published frame was sent to the client or skipped, and counted
+        assert client.sent + limited + behind == svc.publisher.frames_published
+        assert limited > 0
         sender.close()
 
 
