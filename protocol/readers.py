@@ -286,7 +286,7 @@ def _read_6df(rest: str, out: Fields) -> None:
                 float(idqb[1]),
                 (float(pos[0]), float(pos[1]), float(pos[2])),
                 _rotation(blocks[3 * i + 2]),
-                tuple(bool(mask >> j & 1) for j in range(8)),
+                _masks_to_buttons([mask], 8),
                 hat_joystick(mask),
                 angles,
             )
@@ -339,7 +339,7 @@ def _read_6dmt(rest: str, out: Fields) -> None:
                 float(idqb[1]),
                 _vec3(blocks[3 * i + 1]),
                 _rotation(blocks[3 * i + 2]),
-                tuple(bool(mask >> j & 1) for j in range(4)),
+                _masks_to_buttons([mask], 4),
             )
         )
     out["measurement_tools"] = tuple(tools)
