@@ -20,7 +20,7 @@ from service.app import Service
 pytestmark = pytest.mark.e2e
 
 # The tracker engineers own accuracy; this bound only says "it labels, and labels right".
-MIN_LABEL_ACCURACY = 0.6
+MIN_LABEL_ACCURACY = 0.9  # robust labels synth:walk 100 % right (2026-12-13)
 
 
 async def test_replay_to_serve_to_client_labels_match_truth(tmp_path) -> None:
@@ -75,6 +75,7 @@ async def test_replay_to_serve_to_client_labels_match_truth(tmp_path) -> None:
                     total += 1
                     correct += t.labels.get(j["marker"]) == joint
     assert total > 0
+    print(f"labels right: {correct}/{total} = {correct / total:.3f}")
     assert correct / total >= MIN_LABEL_ACCURACY, f"{correct}/{total} labels right"
     assert all(m["latency_ms"] >= 0 for m in messages)
 
