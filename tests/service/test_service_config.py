@@ -76,7 +76,7 @@ def test_missing_and_broken_config_file(tmp_path) -> None:
         load_settings(tmp_path / "absent.toml", environ={})
     bad = tmp_path / "bad.toml"
     bad.write_text("udp = \n")
-    with pytest.raises(ConfigError, match="bad.toml"):
+    with pytest.raises(ConfigError, match=r"bad\.toml"):
         load_settings(bad, environ={})
 
 
