@@ -6,6 +6,7 @@ Real files come from ../shared/data (skipped where absent); excerpts are cut at 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -202,3 +203,20 @@ def test_y_up_files_are_turned_z_up(shared_data: Path) -> None:
     np.testing.assert_allclose(a.body_rotations, b.body_rotations, atol=1e-9)
     with pytest.raises(C3DError, match="axis must be one of"):
         to_z_up(y_up, "up")
+
+
+def test_looped_c3d_keeps_counting_with_fresh_ids(shared_data: Path) -> None:
+    data = _excerpt(shared_data / "cmu_85_02.c3d", 12)
+    take = c3d_take(data, load_map("vicon"))
+    source = TakeSource(lambda: iter([take]), rate=120.0, seed=0, description="t", loop=True)
+    items = [i for _, i in zip(range(30), source, strict=False)]
+    assert [i.frame.frame for i in items] == list(range(1, 31))
+    stamps = [i.timestamp for i in items]
+    assert all(b - a == pytest.approx(1 / 120) for a, b in itertools.pairwise(stamps))
+    before = {m.id for m in items[11].frame.markers}
+    after = {m.id for m in items[12].frame.markers}
+    assert not before & after  # the loop seam is a jump: no trajectory continues across it
+    np.testing.assert_allclose(
+        sorted(m.position for m in items[12].frame.markers),
+        sorted(m.position for m in items[0].frame.markers),
+    )
