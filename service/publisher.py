@@ -274,7 +274,10 @@ class Publisher:
         if now < client.next_due:
             return False
         period = 1.0 / rate
-        client.next_due = max(client.next_due + period, now - period / 2)
+        due = client.next_due + period
+        # on schedule: keep the grid (the average rate stays exact); first frame, or behind by
+        # more than a period (a pause): start a new grid from now
+        client.next_due = due if due >= now else now + period
         return True
 
     async def close(self, code: int = 1001, reason: str = "server shutting down") -> None:

@@ -220,3 +220,19 @@ async def test_auto_mode_moves_between_thread_and_loop() -> None:
     await feed(1001, 3)
     assert published[-1] == 1003
     await pipe.close()
+
+
+def test_rate_limit_keeps_the_average_rate_and_restarts_after_a_pause() -> None:
+    from types import SimpleNamespace
+
+    from service.publisher import Publisher
+
+    client = SimpleNamespace(subscription=Subscription(max_rate_hz=30.0), next_due=0.0)
+    t0 = 1000.0
+    sent = [k for k in range(300) if Publisher._due(client, t0 + k / 300)]  # 1 s at 300 Hz
+    assert len(sent) == 30
+    assert sent[1] - sent[0] >= 9  # never two frames in a row at the start
+    later = t0 + 60.0  # a pause, then frames again
+    again = [k for k in range(30) if Publisher._due(client, later + k / 300)]
+    assert again[0] == 0
+    assert again[1] >= 9
