@@ -74,6 +74,8 @@ class _Subject:
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
     coexist: dict[int, int] = field(default_factory=dict)  # marker id -> bitmask of joints
+    head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
+    coasting: bool = False  # head body missing this frame, predicted
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
     last_seen_any: float = -math.inf
@@ -157,10 +159,15 @@ class RobustTracker:
         restarts_before = self._restarts
         problems: list[Problem] = []
         active: list[tuple[_Subject, FloatArray, FloatArray, FloatArray, FloatArray]] = []
-        for body_id, pos, rot in heads:
+        present = {b for b, _, _ in heads}
+        coasting = self._coasting_heads(present, t)
+        for body_id, pos, rot in heads + coasting:
             subj = self._subjects.get(body_id) or self._new_subject(body_id)
             self._subjects[body_id] = subj
-            subj.last_present = t
+            if body_id in present:
+                subj.last_present = t
+                subj.head_rot = rot
+            subj.coasting = body_id not in present
             if subj.committed and t - subj.last_seen_any > p.lost_after_s:
                 subj = self._restart(subj)
             if subj.committed:
@@ -194,7 +201,7 @@ class RobustTracker:
             else:
                 res = self._finish_free(subj, labels[s], markers, pos, rot, t, dt)
             results.append(res)
-        present = {b for b, _, _ in heads}
+        present |= {b for b, _, _ in coasting}
         for body_id, subj in list(self._subjects.items()):
             if body_id not in present:
                 if t - subj.last_present > p.lost_after_s:
@@ -279,6 +286,25 @@ class RobustTracker:
         return out
 
     # -- subjects -----------------------------------------------------------------------------
+
+    def _coasting_heads(
+        self, present: set[int], t: float
+    ) -> list[tuple[int, FloatArray, FloatArray]]:
+        """Committed subjects whose head body dropped out briefly: their predicted head pose.
+
+        Their markers keep being labeled (the head is reported ``predicted``, with an
+        uncertainty growing with the gap) for up to ``lost_after_s``; then they are lost.
+        """
+        out = []
+        for body_id, subj in self._subjects.items():
+            gap = t - subj.last_present
+            if body_id in present or not subj.committed or gap > self.params.lost_after_s:
+                continue
+            m = subj.motion
+            tau = self.params.damping_s
+            pos = m.seen_pos[0] + m.vel[0] * tau * (1.0 - np.exp(-gap / tau))
+            out.append((body_id, pos, subj.head_rot))
+        return out
 
     def _new_subject(self, body_id: int) -> _Subject:
         nj = self.topo.n_joints
@@ -374,7 +400,8 @@ class RobustTracker:
                 & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
             )
             unary[bad] = np.inf
-        _set_head(cidx, cpos, csig, unary, head_pos, p.noise_mm)
+        head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.last_present, 0.0)
+        _set_head(cidx, cpos, csig, unary, head_pos, head_sig)
         csig[1:, 1:] = p.noise_mm
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
@@ -466,6 +493,9 @@ class RobustTracker:
         conf = np.where(seen, conf, 0.5 * np.exp(-gap / max(4 * p.long_gap_s, 1e-3)))
         conf[0] = 1.0
         status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.PREDICTED))
+        if subj.coasting:
+            status[0] = int(JointStatus.PREDICTED)
+            conf[0] = 0.5
         midx_out = midx.copy()
         midx_out[0] = -1
         res = SubjectResult(
