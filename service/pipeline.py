@@ -327,22 +327,27 @@ class Pipeline:
             s0 = clock()
             result = self.tracker.update(inputs)
             metrics.tracker_seconds.observe(clock() - s0)
+        except Exception:
+            self._failed(item, "tracker_error")
+            self.tracker.reset()
+            return None
+        try:
             message = frame_message(
                 inputs, result, self.skeleton, received=item.received, latency_ms=0.0
             )
             encoded = EncodedFrame.encode(message, item.t0)
-        except Exception:
-            metrics.frame_dropped("tracker_error")
-            if self.ratelog.event(
-                "tracker_failed", "tracker_error", logging.ERROR, frame=item.frame.frame
-            ):
-                _log.exception("tracker_failed_traceback")
-            self.tracker.reset()
+        except Exception:  # e.g. a NaN where JSON allows none: the tracker state is fine
+            self._failed(item, "message_error")
             return None
         self._account(result)
         self._elapsed = elapsed = clock() - start
         self._fast_run = self._fast_run + 1 if elapsed <= self.budget / 2 else 0
         return message, encoded
+
+    def _failed(self, item: Pending, reason: str) -> None:
+        self.metrics.frame_dropped(reason)
+        if self.ratelog.event("frame_failed", reason, logging.ERROR, frame=item.frame.frame):
+            _log.exception("frame_failed_traceback", extra={"fields": {"reason": reason}})
 
     def _only_heads(self, inputs: FrameInput) -> FrameInput:
         if not len(self.heads) or not len(inputs.body_ids):

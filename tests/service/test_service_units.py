@@ -236,3 +236,23 @@ def test_rate_limit_keeps_the_average_rate_and_restarts_after_a_pause() -> None:
     again = [k for k in range(30) if Publisher._due(client, later + k / 300)]
     assert again[0] == 0
     assert again[1] >= 9
+
+
+def test_a_message_that_cannot_be_encoded_is_dropped_without_resetting_the_tracker() -> None:
+    skeleton = load_skeleton("paper-19")
+
+    class NanTracker(FakeTracker):
+        def update(self, frame):
+            result = super().update(frame)
+            result.subjects[0].confidence = float("nan")  # JSON has no NaN
+            return result
+
+    tracker = NanTracker(skeleton)
+    metrics = Metrics()
+    published: list[dict] = []
+    pipe = Pipeline(tracker, skeleton, metrics, lambda m, e: published.append(m), threaded=False)
+    pipe.on_datagram(make_datagram(1), ("127.0.0.1", 1), 0.0, 0.0)
+    pipe._drain()
+    assert published == []
+    assert tracker.resets == 0
+    assert 'somtrack_frames_dropped_total{reason="message_error"} 1.0' in metrics.render().decode()
