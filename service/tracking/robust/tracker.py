@@ -542,6 +542,41 @@ class RobustTracker:
         plen = np.where(pb, np.linalg.norm(meas[t.pair_a] - meas[t.pair_b], axis=1), np.nan)
         subj.pairs.learn(plen, self.params, self.rate)
 
+    def _prune_implausible(self, midx: IntArray, markers: FloatArray, head: FloatArray) -> IntArray:
+        """A tentative labeling without the limb ends that break it (before commit).
+
+        A bone outside its anthropometric range, or the worse of a left/right pair that
+        disagree by more than ``symmetry_rel`` + ``symmetry_mm``, drops its child joint and
+        everything below: the rest may still commit (a dirty first frame: a ghost, a dropout).
+        """
+        p = self.params
+        out = midx.copy()
+        par = np.maximum(self.topo.parents, 0)
+        lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
+        hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
+        for _ in range(3):
+            seen = out >= 0
+            seen[0] = True
+            pos = np.where(seen[:, None], markers[np.maximum(out, 0)], np.nan)
+            pos[0] = head
+            length = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
+            length[0] = np.nan
+            bad = np.isfinite(length) & ((length < lo) | (length > hi))
+            other = length[self.topo.mirror]
+            both = np.isfinite(length) & np.isfinite(other)
+            tol = p.symmetry_rel * np.fmax(length, other) + p.symmetry_mm
+            skew = both & (np.abs(length - other) > tol)
+            ref = np.maximum(self._bone_ref, 1.0)
+            ratio = np.abs(
+                np.log(np.where(np.isfinite(length), np.maximum(length, 1.0), ref) / ref)
+            )
+            bad |= skew & (ratio >= ratio[self.topo.mirror])
+            if not bad.any():
+                break
+            for j in np.flatnonzero(bad):
+                out[self.topo.paths[:, j] > 0] = -1  # j and its subtree
+        return out
+
     def _finish_free(
         self,
         subj: _Subject,
@@ -554,6 +589,7 @@ class RobustTracker:
     ) -> SubjectResult:
         p = self.params
         nj = self.topo.n_joints
+        midx = self._prune_implausible(midx, markers, head_pos)
         seen = midx >= 0
         seen[0] = True
         pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
@@ -774,11 +810,16 @@ def _set_head(
 def _same_labeling(
     prev: IntArray, prev_pos: FloatArray, cur: IntArray, cur_pos: FloatArray, tol: float
 ) -> bool:
-    """Two state-free labelings agree: same joints seen, each joint's marker moved < tol mm."""
-    if not np.array_equal(prev >= 0, cur >= 0):
+    """Two state-free labelings agree: every joint both see moved < tol mm, and no marker
+    changed joints (a marker of one frame is not within tol of another joint of the next).
+
+    Joints seen in only one of the two frames (a dropout) do not break the agreement.
+    """
+    both = (cur >= 0) & (prev >= 0)
+    both[0] = False
+    if int(np.sum(both)) < COMMIT_SEEN_FRACTION * (cur.shape[0] - 1):
         return False
-    seen = cur >= 0
-    d = np.linalg.norm(cur_pos[seen] - prev_pos[seen], axis=1)
+    d = np.linalg.norm(cur_pos[both] - prev_pos[both], axis=1)
     return bool(np.all(d <= tol))
 
 

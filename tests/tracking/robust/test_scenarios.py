@@ -62,6 +62,14 @@ def test_two_people_keep_their_labels() -> None:
     assert robust.correct >= 0.995
 
 
+def test_head_body_dropouts_keep_the_labels() -> None:
+    items, rate = _synth("head-dropouts", 8.0)
+    robust = run("robust", S19, items, rate)
+    paper = run("paper", S19, items, rate)
+    assert robust.correct >= 0.995
+    assert paper.correct < robust.correct - 0.1
+
+
 def test_new_ids_every_frame_change_nothing_on_clean_motion() -> None:
     items, rate = _synth("walk", 5.0)
     fresh = apply_condition(items, "new-ids", rate, seed=2)

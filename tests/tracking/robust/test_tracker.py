@@ -68,6 +68,7 @@ def test_marker_order_does_not_change_the_labels() -> None:
         g = FrameInput(f.frame, f.timestamp, f.marker_ids[perm], f.markers[perm], f.body_ids,
                        f.body_positions, f.body_rotations)  # fmt: skip
         ra, rb = a.update(f), b.update(g)
+        assert "error" not in ra.info  # update() swallows exceptions: none may happen here
         la = {int(f.marker_ids[m]): j for j, m in enumerate(ra.subjects[0].marker_index) if m >= 0}
         lb = {int(g.marker_ids[m]): j for j, m in enumerate(rb.subjects[0].marker_index) if m >= 0}
         assert la == lb
