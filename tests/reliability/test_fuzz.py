@@ -91,3 +91,36 @@ async def test_live_service_counts_every_rejected_datagram_once(live_service) ->
     assert len(client.frames) > 50
     last = client.messages[-1]
     assert [s["state"] for s in last["subjects"]] == ["tracking"]
+
+
+HUGE_ID = b"fr 7\r\n3d 2 [99999999999999999999 1.000][1.0 2.0 3.0] [3 1.000][4.0 5.0 6.0]\r\n"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG protocol parser: a 3d marker id beyond 64 bits (found by the campaign) is "
+    "accepted; frame_to_input then raises OverflowError and the service drops the frame",
+)
+def test_out_of_range_marker_id_is_a_protocol_error() -> None:
+    from protocol import ProtocolError, parse_datagram
+
+    with pytest.raises(ProtocolError):
+        parse_datagram(HUGE_ID)
+
+
+@pytest.mark.e2e
+@pytest.mark.xfail(
+    strict=True,
+    reason="BUG: a 3d marker id beyond 64 bits makes the tracker step fail "
+    "(frames_dropped{tracker_error}) instead of one bad line being skipped",
+)
+async def test_out_of_range_marker_id_skips_the_line_not_the_frame(live_service) -> None:
+    async with live_service() as svc:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for k in range(1, 21):
+            sock.sendto(HUGE_ID.replace(b"fr 7", b"fr %d" % k), svc.udp_address)
+            await asyncio.sleep(0.01)
+        sock.close()
+        counts = await settle(svc.web.url, 20)
+    assert counts.dropped.get("tracker_error", 0) == 0
+    assert counts.lines_invalid.get("3d", 0) == 20

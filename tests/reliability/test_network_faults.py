@@ -43,7 +43,7 @@ async def _run(live_service, faults: str, seed: int, n: int = 600):
     return items, log, counts, client, doc
 
 
-async def test_clean_faults_counted_exactly_and_labels_recover(live_service) -> None:
+async def test_clean_faults_counted_exactly_as_injected(live_service) -> None:
     _, log, counts, client, doc = await _run(live_service, CLEAN, seed=3)
     injected = log.stats
     for kind in ("loss", "dup", "reorder", "burst", "junk", "paused"):
