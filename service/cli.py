@@ -1,4 +1,4 @@
-"""The ``somtrack`` command: one argparse tree, subcommands registered by the packages that own them.
+"""The ``somtrack`` command: one argparse tree; the packages that own the subcommands register them.
 
 Each module in ``COMMAND_MODULES`` has ``register(subparsers)`` adding its subcommands; every
 subcommand sets ``func(args) -> int`` as its default. Errors the user can fix are printed as one
@@ -36,13 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"somtrack {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:  # a real missing dependency inside the module
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 
@@ -63,4 +57,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run the imported module's main, so that UsageError raised by subcommands (which import
+    # service.cli, not __main__) is the class caught there.
+    from service.cli import main as _main
+
+    sys.exit(_main())

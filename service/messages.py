@@ -54,6 +54,12 @@ def hello_message(skeleton: Skeleton) -> dict[str, Any]:
     }
 
 
+def _unit(value: float) -> float:
+    """A confidence for the wire: NaN (no estimate) becomes 0, the rest is clipped to [0, 1]."""
+    v = float(value)
+    return round(min(max(v, 0.0), 1.0), 3) if math.isfinite(v) else 0.0
+
+
 def _xyz(row: np.ndarray) -> list[float] | None:
     if not np.all(np.isfinite(row)):
         return None
@@ -83,13 +89,13 @@ def frame_message(
                 "marker": int(inputs.marker_ids[idx]) if idx >= 0 else None,
                 "body": subj.body_id if j == skeleton.head and status == 0 else None,
                 "status": _STATUS[status],
-                "confidence": round(float(subj.joint_confidence[j]), 3),
+                "confidence": _unit(subj.joint_confidence[j]),
             }
         subjects.append(
             {
                 "id": subj.subject_id,
                 "state": _STATE[int(subj.state)],
-                "confidence": round(float(subj.confidence), 3),
+                "confidence": _unit(subj.confidence),
                 "joints": joints,
             }
         )
