@@ -189,6 +189,7 @@ class Score:
     p99_ms: float
     mean_ms: float
     reinits: int
+    errors: int = 0  # frames where update() caught an exception (must be 0)
 
     @property
     def headroom(self) -> float:
@@ -210,6 +211,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
     streak: dict[str, int] = {}
     longest = 0
     reinits = 0
+    errors = 0
     frames = 0
     for f, it in enumerate(items):
         t0 = time.perf_counter()
@@ -217,6 +219,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
         times.append(time.perf_counter() - t0)
         frames += 1
         reinits += res.reinitializations
+        errors += "error" in res.info
         ids = it.inputs.marker_ids
         given: dict[int, tuple[str, str]] = {}
         for subj in res.subjects:
@@ -262,6 +265,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
         p99_ms=float(np.percentile(t, 99)) if t.size else 0.0,
         mean_ms=float(t.mean()) if t.size else 0.0,
         reinits=reinits,
+        errors=errors,
     )
 
 
@@ -324,7 +328,9 @@ def main() -> None:
         "ms/frame p50 / p99 robust | ms p50 paper | headroom @300 Hz robust / paper |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    errors = 0
     for src, cond, rate, n, rb, pp in rows():
+        errors += rb.errors + pp.errors
         print(
             f"| {src} | {cond} | {rate} | {n} "
             f"| {_fmt(rb.correct, True)} / {_fmt(pp.correct, True)} "
@@ -336,6 +342,8 @@ def main() -> None:
             f"| {rb.headroom:.0f}x / {pp.headroom:.0f}x |",
             flush=True,
         )
+    if errors:
+        print(f"\n**{errors} frames raised inside update() (caught): a bug.**")
 
 
 if __name__ == "__main__":
