@@ -83,3 +83,26 @@ def select_candidates(
                 u -= id_bonus
             unary[j, m] = u
     return cidx, cpos, csig, unary
+
+
+@numba.njit(cache=True)
+def reserve_continued(
+    cidx: IntArray, unary: FloatArray, marker_ids: IntArray, last_ids: IntArray, limit: float
+) -> None:
+    """A marker continuing exactly one joint's DTrack id with unary <= ``limit`` is that joint's:
+    every other joint's slot holding it becomes +inf (in place). cidx/unary (J, K1)."""
+    nj, k1 = cidx.shape
+    n = marker_ids.shape[0]
+    owner = np.full(n, -1, np.int64)
+    for j in range(nj):
+        if last_ids[j] < 0:
+            continue
+        for a in range(1, k1):
+            i = cidx[j, a]
+            if i >= 0 and marker_ids[i] == last_ids[j] and unary[j, a] <= limit:
+                owner[i] = j if owner[i] == -1 else -2
+    for j in range(nj):
+        for a in range(1, k1):
+            i = cidx[j, a]
+            if i >= 0 and owner[i] >= 0 and owner[i] != j:
+                unary[j, a] = np.inf

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from service.tracking.robust import init as free
 from service.tracking.robust.bones import LengthModel, prior_center, prior_sigma, reference_lengths
-from service.tracking.robust.candidates import select_candidates
+from service.tracking.robust.candidates import reserve_continued, select_candidates
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
 from service.tracking.robust.solver import (
@@ -386,7 +386,8 @@ class RobustTracker:
             markers, ids, available, pred, sig, gate, subj.motion.last_id, miss, grown,
             p.unary_cap, p.id_bonus, p.kmax_track,
         )  # fmt: skip
-        _reserve_continued(cidx, unary, ids, subj.motion.last_id, p.id_bonus)
+        # A marker continuing a joint's id within 2 sigma of its prediction is that joint's.
+        reserve_continued(cidx, unary, ids, subj.motion.last_id, 2.0 - p.id_bonus)
         _within_reach(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
@@ -775,25 +776,6 @@ def _within_reach(
         row = unary[j]
         sel = np.flatnonzero(real)
         row[sel[d > span]] = np.inf
-
-
-def _reserve_continued(
-    cidx: IntArray, unary: FloatArray, ids: IntArray, last_id: IntArray, bonus: float
-) -> None:
-    """A marker that continues a joint's DTrack id near its prediction is that joint's.
-
-    Where exactly one joint holds a marker's id from last frame within 2 sigma of its prediction
-    (unary below ``2 - bonus``), no other joint may take it: the id cue, while it holds, settles
-    that marker before the solve (with new ids every frame this never fires).
-    """
-    real = cidx >= 0
-    same = real & (ids[np.maximum(cidx, 0)] == last_id[:, None]) & (last_id[:, None] >= 0)
-    strong = same & (unary <= 2.0 - bonus)
-    if not strong.any():
-        return
-    held, count = np.unique(cidx[strong], return_counts=True)
-    owned = held[count == 1]
-    unary[np.isin(cidx, owned) & ~strong] = np.inf
 
 
 def _set_head(
