@@ -100,7 +100,10 @@ def reserve_continued(
         for a in range(1, k1):
             i = cidx[j, a]
             if i >= 0 and marker_ids[i] == last_ids[j] and unary[j, a] <= limit:
-                owner[i] = j if owner[i] == -1 else -2
+                if owner[i] == -1:
+                    owner[i] = j
+                elif owner[i] != j:
+                    owner[i] = -2
     for j in range(nj):
         for a in range(1, k1):
             i = cidx[j, a]

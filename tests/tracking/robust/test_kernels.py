@@ -165,3 +165,33 @@ def test_no_marker_is_given_to_two_joints(seed: int, n: int) -> None:
     m = assigned_markers(prob, slots)[1:]
     m = m[m >= 0]
     assert len(set(m.tolist())) == m.shape[0]
+
+
+def test_reserve_continued_matches_a_plain_loop() -> None:
+    from service.tracking.robust.candidates import reserve_continued
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        nj, k1, n = 6, 4, 7
+        cidx = np.where(rng.random((nj, k1)) < 0.7, rng.integers(0, n, (nj, k1)), -1)
+        cidx[:, 0] = -1
+        unary = rng.uniform(-2, 3, (nj, k1))
+        ids = rng.permutation(100)[:n]
+        last = np.where(rng.random(nj) < 0.6, ids[rng.integers(0, n, nj)], -1)
+        want = unary.copy()
+        holders: dict[int, set[int]] = {}
+        for j in range(nj):
+            for a in range(1, k1):
+                i = cidx[j, a]
+                if i >= 0 and last[j] >= 0 and ids[i] == last[j] and unary[j, a] <= 0.5:
+                    holders.setdefault(int(i), set()).add(j)
+        for i, js in holders.items():
+            if len(js) == 1:
+                (owner,) = js
+                for j in range(nj):
+                    for a in range(1, k1):
+                        if cidx[j, a] == i and j != owner:
+                            want[j, a] = np.inf
+        got = unary.copy()
+        reserve_continued(cidx, got, ids, last, 0.5)
+        np.testing.assert_array_equal(got, want)
