@@ -16,6 +16,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.topology import Topology
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
@@ -109,3 +111,37 @@ def reserve_continued(
             i = cidx[j, a]
             if i >= 0 and owner[i] >= 0 and owner[i] != j:
                 unary[j, a] = np.inf
+
+
+def forbid_unreachable(
+    cidx: IntArray,
+    unary: FloatArray,
+    markers: FloatArray,
+    pred: FloatArray,
+    recent: BoolArray,
+    topo: Topology,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+) -> None:
+    """Forbid candidates no stretch of the limb can reach (triangle inequality, in place).
+
+    A joint is at most the sum of the bone lengths (+ their tolerances) away from its nearest
+    ancestor seen last frame (the head at worst); an occluded foot's gate may have grown to
+    the whole body, but it cannot take a shoulder marker.
+    """
+    tol = bone_sig * 3.0
+    for j in range(1, cidx.shape[0]):
+        if recent[j]:
+            continue
+        k = j
+        span = 0.0
+        while k != 0 and not (recent[k] and k != j):
+            span += bone_len[k] + tol[k]
+            k = int(topo.parents[k])
+        real = cidx[j] >= 0
+        if not real.any():
+            continue
+        d = np.linalg.norm(markers[cidx[j, real]] - pred[k], axis=1)
+        row = unary[j]
+        sel = np.flatnonzero(real)
+        row[sel[d > span]] = np.inf

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.params import Params
 from service.tracking.robust.topology import Topology
 from service.tracking.skeleton import Skeleton
 
@@ -192,3 +193,64 @@ def symmetric(lengths: FloatArray, mirror: IntArray, rel: float, mm: float) -> b
     ok = np.isfinite(lengths) & np.isfinite(other)
     tol = rel * np.maximum(lengths, other) + mm
     return bool(np.all(np.abs(lengths - other)[ok] <= tol[ok]))
+
+
+def same_labeling(
+    prev: IntArray,
+    prev_pos: FloatArray,
+    cur: IntArray,
+    cur_pos: FloatArray,
+    tol: float,
+    min_fraction: float,
+) -> bool:
+    """Two state-free labelings agree: every joint both see moved < tol mm, and no marker
+    changed joints (a marker of one frame is not within tol of another joint of the next).
+
+    Joints seen in only one of the two frames (a dropout) do not break the agreement.
+    """
+    both = (cur >= 0) & (prev >= 0)
+    both[0] = False
+    if int(np.sum(both)) < min_fraction * (cur.shape[0] - 1):
+        return False
+    d = np.linalg.norm(cur_pos[both] - prev_pos[both], axis=1)
+    return bool(np.all(d <= tol))
+
+
+def prune_implausible(
+    midx: IntArray,
+    markers: FloatArray,
+    head: FloatArray,
+    topo: Topology,
+    bone_ref: FloatArray,
+    p: Params,
+) -> IntArray:
+    """A tentative labeling (J,) without the limb ends that break it (before commit).
+
+    A bone outside its anthropometric range, or the worse of a left/right pair that
+    disagree by more than ``symmetry_rel`` + ``symmetry_mm``, drops its child joint and
+    everything below: the rest may still commit (a dirty first frame: a ghost, a dropout).
+    """
+    out = midx.copy()
+    par = np.maximum(topo.parents, 0)
+    lo = p.prior_range[0] * bone_ref - p.bone_floor_mm
+    hi = p.prior_range[1] * bone_ref + p.bone_floor_mm
+    for _ in range(3):
+        seen = out >= 0
+        seen[0] = True
+        pos = np.where(seen[:, None], markers[np.maximum(out, 0)], np.nan)
+        pos[0] = head
+        length = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
+        length[0] = np.nan
+        bad = np.isfinite(length) & ((length < lo) | (length > hi))
+        other = length[topo.mirror]
+        both = np.isfinite(length) & np.isfinite(other)
+        tol = p.symmetry_rel * np.fmax(length, other) + p.symmetry_mm
+        skew = both & (np.abs(length - other) > tol)
+        ref = np.maximum(bone_ref, 1.0)
+        ratio = np.abs(np.log(np.where(np.isfinite(length), np.maximum(length, 1.0), ref) / ref))
+        bad |= skew & (ratio >= ratio[topo.mirror])
+        if not bad.any():
+            break
+        for j in np.flatnonzero(bad):
+            out[topo.paths[:, j] > 0] = -1  # j and its subtree
+    return out

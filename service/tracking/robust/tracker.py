@@ -29,9 +29,14 @@ from numpy.typing import NDArray
 
 from service.tracking.robust import init as free
 from service.tracking.robust.bones import LengthModel, prior_center, prior_sigma, reference_lengths
-from service.tracking.robust.candidates import reserve_continued, select_candidates
+from service.tracking.robust.candidates import (
+    forbid_unreachable,
+    reserve_continued,
+    select_candidates,
+)
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
+from service.tracking.robust.reid import relabelings
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
@@ -388,7 +393,7 @@ class RobustTracker:
         )  # fmt: skip
         # A marker continuing a joint's id within 2 sigma of its prediction is that joint's.
         reserve_continued(cidx, unary, ids, subj.motion.last_id, 2.0 - p.id_bonus)
-        _within_reach(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
+        forbid_unreachable(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         occluded = np.isfinite(subj.motion.seen_t) & ((t - subj.motion.seen_t) > 1.5 * dt)
@@ -448,7 +453,7 @@ class RobustTracker:
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
         adopt = midx.copy()
-        for hyb in _relabelings(midx, fidx):
+        for hyb in relabelings(midx, fidx):
             if self.params.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0):
                 continue
             if cost_t is None:
@@ -543,41 +548,6 @@ class RobustTracker:
         plen = np.where(pb, np.linalg.norm(meas[t.pair_a] - meas[t.pair_b], axis=1), np.nan)
         subj.pairs.learn(plen, self.params, self.rate)
 
-    def _prune_implausible(self, midx: IntArray, markers: FloatArray, head: FloatArray) -> IntArray:
-        """A tentative labeling without the limb ends that break it (before commit).
-
-        A bone outside its anthropometric range, or the worse of a left/right pair that
-        disagree by more than ``symmetry_rel`` + ``symmetry_mm``, drops its child joint and
-        everything below: the rest may still commit (a dirty first frame: a ghost, a dropout).
-        """
-        p = self.params
-        out = midx.copy()
-        par = np.maximum(self.topo.parents, 0)
-        lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
-        hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
-        for _ in range(3):
-            seen = out >= 0
-            seen[0] = True
-            pos = np.where(seen[:, None], markers[np.maximum(out, 0)], np.nan)
-            pos[0] = head
-            length = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
-            length[0] = np.nan
-            bad = np.isfinite(length) & ((length < lo) | (length > hi))
-            other = length[self.topo.mirror]
-            both = np.isfinite(length) & np.isfinite(other)
-            tol = p.symmetry_rel * np.fmax(length, other) + p.symmetry_mm
-            skew = both & (np.abs(length - other) > tol)
-            ref = np.maximum(self._bone_ref, 1.0)
-            ratio = np.abs(
-                np.log(np.where(np.isfinite(length), np.maximum(length, 1.0), ref) / ref)
-            )
-            bad |= skew & (ratio >= ratio[self.topo.mirror])
-            if not bad.any():
-                break
-            for j in np.flatnonzero(bad):
-                out[self.topo.paths[:, j] > 0] = -1  # j and its subtree
-        return out
-
     def _finish_free(
         self,
         subj: _Subject,
@@ -590,7 +560,7 @@ class RobustTracker:
     ) -> SubjectResult:
         p = self.params
         nj = self.topo.n_joints
-        midx = self._prune_implausible(midx, markers, head_pos)
+        midx = free.prune_implausible(midx, markers, head_pos, self.topo, self._bone_ref, p)
         seen = midx >= 0
         seen[0] = True
         pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
@@ -609,8 +579,9 @@ class RobustTracker:
             and free.symmetric(lengths, self.topo.mirror, p.symmetry_rel, p.symmetry_mm)
         )
         if valid and subj.tentative is not None and subj.tentative_pos is not None:
-            same = _same_labeling(subj.tentative, subj.tentative_pos, midx, pos,
-                                  p.gate_extra(dt) + p.gate_sigmas * p.noise_mm)  # fmt: skip
+            tol = p.gate_extra(dt) + p.gate_sigmas * p.noise_mm
+            same = free.same_labeling(subj.tentative, subj.tentative_pos, midx, pos, tol,
+                                      COMMIT_SEEN_FRACTION)  # fmt: skip
             subj.stable = subj.stable + 1 if same else 1
         else:
             subj.stable = 1 if valid else 0
@@ -692,92 +663,6 @@ class RobustTracker:
         )
 
 
-def _relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
-    """Candidate corrections of the tracked labeling (J,) by the state-free one, one per group.
-
-    Only markers that both labelings use move (to the state-free solve's joint), so the set of
-    labeled markers stays the same: the state-free solve can't tell a ghost from a returning
-    marker, so it must not add or drop markers, only say which joint an already labeled marker
-    belongs to. Moves that chain through each other's joints (a swap, a shift along a limb) form
-    one group, judged on its own; a group that would push out a marker that does not move is
-    dropped.
-    """
-    t = tracked.copy()
-    t[0] = -1
-    f = free_.copy()
-    f[0] = -1
-    where_t = {int(m): j for j, m in enumerate(t.tolist()) if m >= 0}
-    where_f = {int(m): j for j, m in enumerate(f.tolist()) if m >= 0}
-    moving = {
-        m: (where_t[m], where_f[m]) for m in where_t if m in where_f and where_t[m] != where_f[m]
-    }
-    if not moving:
-        return []
-    # union-find over joints connected by a move
-    root = {j: j for pair in moving.values() for j in pair}
-
-    def find(j: int) -> int:
-        while root[j] != j:
-            root[j] = root[root[j]]
-            j = root[j]
-        return j
-
-    for a, b in moving.values():
-        root[find(a)] = find(b)
-    groups: dict[int, list[int]] = {}
-    for m, (a, _) in moving.items():
-        groups.setdefault(find(a), []).append(m)
-    out = []
-    for ms in groups.values():
-        hyb = tracked.copy()
-        for m in ms:
-            hyb[moving[m][0]] = -1
-        ok = True
-        for m in ms:
-            j = moving[m][1]
-            if hyb[j] >= 0:
-                ok = False  # would push out a tracked marker that the group does not move
-                break
-            hyb[j] = m
-        if ok:
-            out.append(hyb)
-    return out
-
-
-def _within_reach(
-    cidx: IntArray,
-    unary: FloatArray,
-    markers: FloatArray,
-    pred: FloatArray,
-    recent: BoolArray,
-    topo: Topology,
-    bone_len: FloatArray,
-    bone_sig: FloatArray,
-) -> None:
-    """Forbid candidates no stretch of the limb can reach (triangle inequality, in place).
-
-    A joint is at most the sum of the bone lengths (+ their tolerances) away from its nearest
-    ancestor seen last frame (the head at worst); an occluded foot's gate may have grown to
-    the whole body, but it cannot take a shoulder marker.
-    """
-    tol = bone_sig * 3.0
-    for j in range(1, cidx.shape[0]):
-        if recent[j]:
-            continue
-        k = j
-        span = 0.0
-        while k != 0 and not (recent[k] and k != j):
-            span += bone_len[k] + tol[k]
-            k = int(topo.parents[k])
-        real = cidx[j] >= 0
-        if not real.any():
-            continue
-        d = np.linalg.norm(markers[cidx[j, real]] - pred[k], axis=1)
-        row = unary[j]
-        sel = np.flatnonzero(real)
-        row[sel[d > span]] = np.inf
-
-
 def _set_head(
     cidx: IntArray, cpos: FloatArray, csig: FloatArray, unary: FloatArray, head: FloatArray,
     noise: float,
@@ -787,22 +672,6 @@ def _set_head(
     csig[0, 0] = noise
     unary[0, :] = np.inf
     unary[0, 0] = 0.0
-
-
-def _same_labeling(
-    prev: IntArray, prev_pos: FloatArray, cur: IntArray, cur_pos: FloatArray, tol: float
-) -> bool:
-    """Two state-free labelings agree: every joint both see moved < tol mm, and no marker
-    changed joints (a marker of one frame is not within tol of another joint of the next).
-
-    Joints seen in only one of the two frames (a dropout) do not break the agreement.
-    """
-    both = (cur >= 0) & (prev >= 0)
-    both[0] = False
-    if int(np.sum(both)) < COMMIT_SEEN_FRACTION * (cur.shape[0] - 1):
-        return False
-    d = np.linalg.norm(cur_pos[both] - prev_pos[both], axis=1)
-    return bool(np.all(d <= tol))
 
 
 def _shaped(frame: Any) -> bool:

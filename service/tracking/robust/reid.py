@@ -1,0 +1,66 @@
+"""Re-identification: which corrections of the tracked labeling the state-free solve proposes.
+
+Each frame the tracker also labels the subject without tracking state (:mod:`.init`). Where
+that labeling puts a marker the tracked labeling also uses on another joint, the move is a
+candidate correction; moves that chain through each other's joints form one group, and the
+tracker adopts a group once it fits the skeleton clearly better for a few frames in a row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+IntArray = NDArray[np.int64]
+
+
+def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
+    """Candidate corrections of the tracked labeling (J,) by the state-free one, one per group.
+
+    Only markers that both labelings use move (to the state-free solve's joint), so the set of
+    labeled markers stays the same: the state-free solve can't tell a ghost from a returning
+    marker, so it must not add or drop markers, only say which joint an already labeled marker
+    belongs to. Moves that chain through each other's joints (a swap, a shift along a limb) form
+    one group, judged on its own; a group that would push out a marker that does not move is
+    dropped.
+    """
+    t = tracked.copy()
+    t[0] = -1
+    f = free_.copy()
+    f[0] = -1
+    where_t = {int(m): j for j, m in enumerate(t.tolist()) if m >= 0}
+    where_f = {int(m): j for j, m in enumerate(f.tolist()) if m >= 0}
+    moving = {
+        m: (where_t[m], where_f[m]) for m in where_t if m in where_f and where_t[m] != where_f[m]
+    }
+    if not moving:
+        return []
+    # union-find over joints connected by a move
+    root = {j: j for pair in moving.values() for j in pair}
+
+    def find(j: int) -> int:
+        while root[j] != j:
+            root[j] = root[root[j]]
+            j = root[j]
+        return j
+
+    for a, b in moving.values():
+        root[find(a)] = find(b)
+    groups: dict[int, list[int]] = {}
+    for m, (a, _) in moving.items():
+        groups.setdefault(find(a), []).append(m)
+    out = []
+    for ms in groups.values():
+        hyb = tracked.copy()
+        for m in ms:
+            hyb[moving[m][0]] = -1
+        ok = True
+        for m in ms:
+            j = moving[m][1]
+            if hyb[j] >= 0:
+                ok = False  # would push out a tracked marker that the group does not move
+                break
+            hyb[j] = m
+        if ok:
+            out.append(hyb)
+    return out
