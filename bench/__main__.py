@@ -1,7 +1,7 @@
 """Run all benchmarks (or those named on the command line) and print their tables.
 
-    python -m bench            # every bench/bench_*.py
-    python -m bench parse      # only bench_parse.py
+python -m bench            # every bench/bench_*.py
+python -m bench parse      # only bench_parse.py
 """
 
 from __future__ import annotations

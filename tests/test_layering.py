@@ -38,7 +38,5 @@ def test_tracking_does_not_import_protocol() -> None:
 
 def test_protocol_imports_nothing_from_the_rest() -> None:
     files = sorted((ROOT / "protocol").rglob("*.py"))
-    offenders = [
-        str(f.relative_to(ROOT)) for f in files if _imports(f) & {"service", "replay"}
-    ]
+    offenders = [str(f.relative_to(ROOT)) for f in files if _imports(f) & {"service", "replay"}]
     assert offenders == []
