@@ -1,1 +1,1 @@
-"""Benchmarks: ``make bench`` runs each ``bench/bench_*.py`` module's ``main()``, printing tables."""
+"""Benchmarks: ``make bench`` runs every ``bench/bench_*.py`` ``main()``; each prints tables."""
