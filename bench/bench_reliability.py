@@ -521,20 +521,24 @@ async def overload_bench(log_dir: Path) -> str:
                 if f in streamer.sent_at
             ]
             lost = counts.received - counts.accepted
+            kernel = streamer.sent - counts.received
+            missed = counts.dropped.get("missed", 0)
             third = max(len(sampler.rss) // 3, 1)
             growth = (max(sampler.rss[-third:]) - max(sampler.rss[:third])) / 1e6
+            p99 = percentile(e2e, 99)
             rows.append(
                 [
                     name,
                     f"{streamer.sent} datagrams, {streamer.sent / seconds:,.0f}/s offered",
-                    f"{counts.received}",
+                    f"{counts.received} ({kernel} dropped by the kernel, {missed} counted missed)",
                     f"{counts.published} published, {counts.dropped.get('stale', 0)} stale",
-                    f"{lost} uncounted",
+                    f"{lost}",
                     f"{_fmt(percentile(client.latencies_ms, 50))} / "
                     f"{_fmt(percentile(client.latencies_ms, 99))} / "
                     f"{_fmt(max(client.latencies_ms, default=float('nan')))}",
-                    f"{_fmt(percentile(e2e, 50))} / {_fmt(percentile(e2e, 99))}",
+                    f"{_fmt(percentile(e2e, 50))} / {_fmt(p99)}",
                     f"{max(sampler.rss) / 1e6:.0f} ({growth:+.1f})",
+                    _ok(p99 <= 100 and growth <= 5 and lost == 0 and missed >= kernel),
                 ]
             )
     finally:
@@ -546,15 +550,20 @@ async def overload_bench(log_dir: Path) -> str:
                 [
                     "load",
                     "tried",
-                    "received",
+                    "received by the service",
                     "tracked",
-                    "lost",
+                    "received but uncounted",
                     "service latency p50/p99/max (ms)",
                     "end-to-end p50/p99 (ms)",
                     "RSS max MB (growth, last vs first third)",
+                    "bounded (e2e p99 <= 100 ms, RSS +5 MB, all counted)",
                 ],
                 rows,
             ),
+            "",
+            "Service latency is `latency_ms` (stamped when the event loop reads the datagram); "
+            "end-to-end is UDP send -> client receipt and includes the time a datagram waits in "
+            "the kernel's receive buffer (`rcvbuf`, 4 MiB) while the loop is saturated.",
         ]
     )
 

@@ -117,7 +117,8 @@ async def soak(minutes: float, rate: float, clients: int, log_dir: Path) -> int:
                 rows.append(_row(minute[0], soakers, rss, await scrape(svc.url)))
                 print(table(_HEADER, rows[-1:]).split("\n")[-1], flush=True)
                 minute[0] = m
-        rows.append(_row(minute[0], soakers, rss, await scrape(svc.url)))
+        if len(rss.get(minute[0], [])) >= 6:  # the last minute, unless it is a stub
+            rows.append(_row(minute[0], soakers, rss, await scrape(svc.url)))
         streamer.stop.set()
         await sending
         counts = await settle(svc.url, streamer.sent + streamer.foreign, within=30)
