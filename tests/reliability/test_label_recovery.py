@@ -12,27 +12,16 @@ import pytest
 
 from bench.reliability_kit import recovery_frames, synth_items, track_offline
 
-TRACKER_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="BUG robust tracker: after a single lost/late/damaged frame the labels stay wrong "
-    "for up to ~30 frames (a 6-frame burst or a dup recovers at once)",
-)
-PAUSE_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="BUG robust tracker: after the source stops for 1 s (same marker ids) labels are "
-    "0 % right for ~7 frames and need ~60 frames to recover",
-)
-
 CASES = [
-    pytest.param("loss=0.05", id="loss", marks=TRACKER_BUG),
+    pytest.param("loss=0.05", id="loss"),
     pytest.param("burst=0.02:6", id="burst"),
     pytest.param("dup=0.05", id="dup"),
-    pytest.param("reorder=0.05", id="reorder", marks=TRACKER_BUG),
-    pytest.param("truncate=0.05", id="truncate", marks=TRACKER_BUG),
-    pytest.param("corrupt=0.05", id="corrupt", marks=TRACKER_BUG),
+    pytest.param("reorder=0.05", id="reorder"),
+    pytest.param("truncate=0.05", id="truncate"),
+    pytest.param("corrupt=0.05", id="corrupt"),
     pytest.param("junk=0.1", id="junk"),
     pytest.param("pause=2:0.2", id="pause-0.2s"),
-    pytest.param("pause=2:1", id="pause-1s", marks=PAUSE_BUG),
+    pytest.param("pause=2:1", id="pause-1s"),
 ]
 
 

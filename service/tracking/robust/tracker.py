@@ -157,8 +157,11 @@ class RobustTracker:
             ids = np.arange(markers.shape[0], dtype=np.int64)
         valid = np.all(np.isfinite(markers), axis=1) & (np.abs(markers) < 1e7).all(axis=1)
         markers = np.where(valid[:, None], markers, 0.0)
+        prev_t = self._t_prev
         t = self._clock(frame)
-        dt = 1.0 / self.rate
+        # A lost or late frame (or a pause of the source) widens the prediction step: every
+        # gate, noise and "seen last frame" test uses the time since the last frame processed.
+        dt = (t - prev_t) if prev_t is not None and t > prev_t else 1.0 / self.rate
         heads = self._heads(frame)
         p = self.params
         restarts_before = self._restarts
@@ -264,9 +267,10 @@ class RobustTracker:
                 if dt < -43_200:  # midnight rollover of DTrack's seconds-since-midnight
                     t += 86_400.0
                     dt += 86_400.0
-                if not 0 < dt < 1.0:
+                if not 0 < dt < 43_200:  # a counter/clock jump: assume one frame went by
                     t = prev + nominal
-                elif self.rate_hz is None:
+                elif self.rate_hz is None and dt < 1.5 / (self._rate_est or 1.0 / dt):
+                    # lost frames and pauses must not lower the rate estimate
                     r = 1.0 / dt
                     self._rate_est = r if self._rate_est is None else 0.9 * self._rate_est + 0.1 * r
         else:
@@ -381,7 +385,7 @@ class RobustTracker:
         rch = self.topo.paths @ bl
         pred, sig, base = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
         grown = np.minimum(np.log(np.maximum(sig / base, 1.0)), p.growth_cap)
-        recent = (t - subj.motion.seen_t) <= 1.5 * dt
+        recent = subj.motion.seen_t >= subj.motion.t - 1e-9  # seen in the last frame processed
         recent[0] = True
         keep_bones(pred, recent, self.topo.parents, self.topo.child_start,
                    self.topo.child_list, bl, KEEP_BONES_ITERATIONS)  # fmt: skip
@@ -396,7 +400,7 @@ class RobustTracker:
         forbid_unreachable(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
-        occluded = np.isfinite(subj.motion.seen_t) & ((t - subj.motion.seen_t) > 1.5 * dt)
+        occluded = np.isfinite(subj.motion.seen_t) & ~recent
         if occluded.any() and subj.coexist:
             masks = np.array([subj.coexist.get(int(i), 0) for i in ids.tolist()], np.int64)
             cm = masks[np.maximum(cidx, 0)]
