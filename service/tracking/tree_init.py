@@ -24,14 +24,26 @@ tell left from right. The paper's "additional constraints" (``constraints=True``
   second joint too stops legs from crossing below the pelvis (synthetic poses with estimated
   lengths: 62 % -> 82 % fully correct); checking whole chains rejects real crossed-arm poses.
 
-With ``constraints=False`` each chain takes its own best leaf; mirrored chains then only check
-that their first marker is on their side of the head (without that both arms would always take
-the same markers).
+* relative costs: each segment's error is divided by its tolerance, so 20 mm off a 127 mm
+  foot weighs more than 20 mm off a 460 mm thigh (``relative``, default on with the
+  constraints); the pruning bound is then ``prune`` x max(segments so far, 2) tolerances, so a
+  chain whose head segment alone is far off (a nodding head) is not lost at the first level;
+* joint ranges: the angle at a joint between its parent's and child's markers may not be below
+  ``JOINT_ANGLE_LIMITS`` (flexion limits: elbow, knee, wrist, ankle), from distances only;
+* soft direction cues in the head body's frame (``DIRECTION_CUES``): the toe marker lies
+  forward of and below the ankle marker; a segment pointing against its cue costs up to
+  ``cue_weight`` tolerances (soft: breaks near-ties such as ankle/toe swaps, where both
+  assignments fit the lengths equally, without vetoing kneeling or lying poses).
+
+With ``constraints=False`` (the paper's tree: absolute mm costs, none of the above) each chain
+takes its own best leaf; mirrored chains then only check that their first marker is on their
+side of the head (without that both arms would always take the same markers).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,17 +55,40 @@ from service.tracking.som import pairwise_sq_distances
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+# Anatomical range of the angle (degrees) at a joint between its parent's and its child's
+# markers, by joint name without the side prefix. Generous: skin markers are not joint centres.
+JOINT_ANGLE_LIMITS: dict[str, tuple[float, float]] = {
+    "elbow": (20.0, 180.0),
+    "knee": (20.0, 180.0),
+    "ankle": (40.0, 180.0),
+    "wrist": (50.0, 180.0),
+}
+
+# Soft cues in the head body's frame (right, forward, up): a segment ending at this joint
+# (without side prefix) should point along the vector; pointing against it costs up to
+# ``cue_weight`` tolerances. The toe marker lies forward of and below the ankle marker in
+# standing and walking (not always: kneeling, lying, a turned head — hence soft).
+DIRECTION_CUES: dict[str, tuple[float, float, float]] = {"foot": (0.0, 1.0, -1.0)}
+
 
 class ChainLeaves:
     """The best leaves of one chain: ``paths`` (k, d) marker indices, ``costs`` (k,) mm."""
 
-    __slots__ = ("costs", "joints", "name", "paths")
+    __slots__ = ("costs", "costs_mm", "joints", "name", "paths")
 
-    def __init__(self, name: str, joints: tuple[int, ...], paths: IntArray, costs: FloatArray):
+    def __init__(
+        self,
+        name: str,
+        joints: tuple[int, ...],
+        paths: IntArray,
+        costs: FloatArray,
+        costs_mm: FloatArray | None = None,
+    ):
         self.name = name
         self.joints = joints
         self.paths = paths
         self.costs = costs
+        self.costs_mm = costs if costs_mm is None else costs_mm
 
 
 class TreeInitializer:
@@ -81,7 +116,13 @@ class TreeInitializer:
         k_best: int = 48,
         constraints: bool = True,
         side_joints: int = 2,
+        relative: bool | None = None,
+        angle_limits: Mapping[str, tuple[float, float]] | None = None,
+        widths: Mapping[tuple[str, str], tuple[float, float]] | None = None,
+        cue_weight: float = 1.0,
     ) -> None:
+        self.widths = widths
+        self.cue_weight = cue_weight
         self.skeleton = skeleton
         self.side_joints = side_joints
         self.lengths = lengths
@@ -89,6 +130,8 @@ class TreeInitializer:
         self.node_budget = node_budget
         self.k_best = k_best
         self.constraints = constraints
+        self.relative = relative
+        self.angle_limits = angle_limits
 
     def fit(
         self, markers: FloatArray, head_position: FloatArray, head_rotation: FloatArray
@@ -108,6 +151,18 @@ class TreeInitializer:
         right = head_frame(head_rotation, sk)[0]
         self._lateral = (markers - head_position) @ right
         self._sides = self._chain_sides()
+        self._relative = self.constraints if self.relative is None else self.relative
+        self._markers, self._head_pos = markers, head_position
+        frame = head_frame(head_rotation, sk)  # rows: right, forward, up in room coordinates
+        self._cues: dict[str, FloatArray] = {}
+        if self.constraints:
+            for joint, v in DIRECTION_CUES.items():
+                d = np.asarray(v, np.float64) @ frame
+                self._cues[joint] = d / np.linalg.norm(d)
+        if self.angle_limits is not None:
+            self._limits: Mapping[str, tuple[float, float]] | None = self.angle_limits
+        else:
+            self._limits = JOINT_ANGLE_LIMITS if self.constraints else None
         self.nodes_expanded_ = 0
         self.nodes_evaluated_ = 0
         self.truncated_ = False
@@ -135,42 +190,73 @@ class TreeInitializer:
         self, name: str, joints: tuple[int, ...], dist: FloatArray, budget: int
     ) -> ChainLeaves:
         sk, n = self.skeleton, dist.shape[1]
+        markers = self._markers
         pos_in_chain = {j: k for k, j in enumerate(joints)}
         paths = np.zeros((1, 0), dtype=np.int64)
         acc = np.zeros(1)
+        acc_mm = np.zeros(1)
         tol_sum = 0.0
         kept = 0
+        relative = self._relative
+        limits = self._limits
         for depth, j in enumerate(joints):
             length = float(self.lengths.by_child[j])
             tol = float(self.lengths.tolerance_by_child[j])
-            tol_sum += tol
+            tol_sum += 1.0 if relative else tol
             parent = int(sk.parents[j])
             if parent == sk.head:
                 parent_marker = np.full(len(paths), n, dtype=np.int64)
             else:
                 parent_marker = paths[:, pos_in_chain[parent]]
-            cost = acc[:, None] + np.abs(length - dist[parent_marker])  # (F, n)
+            err_mm = np.abs(length - dist[parent_marker])  # (F, n)
+            cost = acc[:, None] + (err_mm / tol if relative else err_mm)
+            cost_mm = acc_mm[:, None] + err_mm
             self.nodes_evaluated_ += cost.size
+            cue = self._cues.get(_base(sk.joints[j])) if self._cues else None
+            if cue is not None:
+                pm = np.where(parent_marker == n, 0, parent_marker)
+                pp = np.where((parent_marker == n)[:, None], self._head_pos, markers[pm])
+                seg = markers[None, :, :] - pp[:, None, :]  # (F, n, 3)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    along = (seg @ cue) / dist[parent_marker]
+                miss = np.maximum(0.0, -np.nan_to_num(along, nan=0.0))
+                cost = cost + self.cue_weight * miss * (1.0 if relative else tol)
+            if parent != sk.head and limits is not None:
+                lo_hi = limits.get(_base(sk.joints[parent]))
+                if lo_hi is not None:
+                    grand = int(sk.parents[parent])
+                    grand_marker = (
+                        np.full(len(paths), n, dtype=np.int64)
+                        if grand == sk.head
+                        else paths[:, pos_in_chain[grand]]
+                    )
+                    cos = _cos_at(dist, grand_marker, parent_marker)
+                    lo, hi = math.cos(math.radians(lo_hi[1])), math.cos(math.radians(lo_hi[0]))
+                    cost[(cos < lo) | (cos > hi)] = np.inf
             if depth:
                 cost[np.arange(len(paths))[:, None], paths] = np.inf  # no marker twice
             if depth == 0 and not self.constraints and name in self._sides:
                 wrong_side = np.sign(self._lateral) != self._sides[name]
                 cost[:, wrong_side] = np.inf
-            f, m = np.nonzero(cost <= self.prune * tol_sum)
+            # relative: a chain may spend its whole budget on one segment (the head-shoulder
+            # distance swings most), so the bound never drops below two segments' worth
+            bound = self.prune * (max(tol_sum, 2.0) if relative else tol_sum)
+            f, m = np.nonzero(cost <= bound)
             c = cost[f, m]
+            c_mm = cost_mm[f, m]
             room = max(budget - kept, 0)
             if len(c) > room:
                 self.truncated_ = True
                 best = np.argsort(c, kind="stable")[:room]
-                f, m, c = f[best], m[best], c[best]
+                f, m, c, c_mm = f[best], m[best], c[best], c_mm[best]
             kept += len(c)
             paths = np.column_stack([paths[f], m]).astype(np.int64)
-            acc = c
+            acc, acc_mm = c, c_mm
             if not len(acc):
                 break
         self.nodes_expanded_ += kept
         order = np.argsort(acc, kind="stable")[: self.k_best]
-        return ChainLeaves(name, joints, paths[order], acc[order])
+        return ChainLeaves(name, joints, paths[order], acc[order], acc_mm[order])
 
     # -- the additional constraints ---------------------------------------------------------
     def _best_combination(self, leaves: list[ChainLeaves]) -> list[int]:
@@ -232,13 +318,30 @@ class TreeInitializer:
                 self.chain_costs_[lv.name] = math.inf
                 continue
             self.marker_index_[list(lv.joints)] = lv.paths[k]
-            self.chain_costs_[lv.name] = float(lv.costs[k])
+            self.chain_costs_[lv.name] = float(lv.costs_mm[k])
         self.cost_ = float(sum(self.chain_costs_.values()))
         self.success_ = bool(np.isfinite(self.cost_))
         self.positions_ = np.full((sk.n_joints, 3), np.nan)
         took = self.marker_index_ >= 0
         self.positions_[took] = markers[self.marker_index_[took]]
         self.positions_[sk.head] = head_position
+
+
+def _base(name: str) -> str:
+    return name[2:] if name[:2] in ("l_", "r_") else name
+
+
+def _cos_at(dist: FloatArray, outer: IntArray, middle: IntArray) -> FloatArray:
+    """(F, n) cosine of the angle at marker ``middle[f]`` between ``outer[f]`` and each marker.
+
+    From distances alone (law of cosines); ``dist`` is (n + 1, n) with the head as row n.
+    """
+    a = dist[outer, middle][:, None]  # (F, 1) outer-middle
+    b = dist[middle]  # (F, n) middle-candidate
+    c = dist[outer]  # (F, n) outer-candidate
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos = (a * a + b * b - c * c) / (2.0 * a * b)
+    return np.nan_to_num(cos, nan=1.0)
 
 
 def _bits(path: IntArray) -> int:
