@@ -42,6 +42,18 @@ async def slow_reader(url: str, stop: asyncio.Event, got: list[int]) -> None:
             await asyncio.sleep(0.1)
 
 
+def close_code(sock) -> int | None:
+    """The status code of the close frame the server sent on a raw socket (None: none yet)."""
+    sock.settimeout(3)
+    try:
+        data = sock.recv(64)
+    except OSError:
+        return None
+    if len(data) >= 4 and data[0] == 0x88:  # FIN + close opcode, unmasked, code first
+        return int.from_bytes(data[2:4], "big")
+    return None
+
+
 async def drain(ws) -> None:
     for _ in range(100_000):
         await ws.recv()
@@ -109,6 +121,7 @@ async def test_bad_clients_do_not_hurt_good_ones(live_service) -> None:
                 with contextlib.suppress(ConnectionError, OSError):
                     crowd.append(await asyncio.to_thread(raw_ws_handshake, port))
             connected = len(svc.publisher.clients)
+            codes = await asyncio.gather(*(asyncio.to_thread(close_code, c) for c in crowd))
             buffers = [c.ws.transport.get_write_buffer_size() for c in svc.publisher.clients]
             log = await sender
         stop.set()
@@ -135,6 +148,9 @@ async def test_bad_clients_do_not_hurt_good_ones(live_service) -> None:
     # the limit held: never more than max_clients at once; the rest were refused
     assert connected <= MAX_CLIENTS
     assert len(crowd) == MAX_CLIENTS + 10  # handshakes complete, then 1013 closes the extras
+    refused = codes.count(1013)
+    assert refused >= 10
+    assert codes.count(None) + refused == len(crowd)  # the others stay open, silent
     # a stalled client's buffer is bounded (websockets' write limit + about one frame)
     assert max(buffers) < 512 * 1024
     assert churned[0] > 3
