@@ -11,6 +11,7 @@ from __future__ import annotations
 import pytest
 
 from bench.reliability_kit import recovery_frames, synth_items, track_offline
+from replay.sources import ReplayItem
 
 CASES = [
     pytest.param("loss=0.05", id="loss"),
@@ -26,7 +27,7 @@ CASES = [
 
 
 @pytest.fixture(scope="module")
-def walk() -> list:
+def walk() -> list[ReplayItem]:
     return synth_items("walk", rate=120.0, seed=3, count=600)
 
 
