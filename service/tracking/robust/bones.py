@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,6 +27,8 @@ from service.tracking.robust.topology import Topology
 from service.tracking.skeleton import Skeleton
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 REFERENCE_STATURE_MM = 1750.0
 
@@ -103,19 +106,57 @@ class LengthModel:
 
         Deviations are clipped to the tolerance (winsorized): one wrong marker moves the mean
         little, while a lasting change of the body (a shrug, a bent back: skin markers are not
-        joint centres) is followed within about ``learn_window_s``.
+        joint centres) is followed within about ``learn_window_s``. One compiled pass
+        (:func:`learn_lengths`).
         """
-        ok = np.isfinite(measured)
-        if not ok.any():
-            return
-        tol = self.sigma(params) * np.sqrt(2.0 * params.pair_cap)
-        dev = np.clip(np.where(ok, measured - self.mean, 0.0), -tol, tol)
-        alpha = np.maximum(1.0 / (self.count + 1.0), params.learn_alpha(rate_hz))
-        a = np.where(ok, alpha, 0.0)
         self._sigma = None
-        self.mean += a * dev
-        self.var = (1.0 - a) * (self.var + a * dev * dev)
-        self.count += ok
+        learn_lengths(
+            self.mean, self.var, self.count, measured, float(params.bone_floor_rel),
+            float(params.bone_floor_mm), float(params.learn_alpha(rate_hz)),
+        )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def learn_lengths(
+    mean: FloatArray,
+    var: FloatArray,
+    count: FloatArray,
+    measured: FloatArray,
+    floor_rel: float,
+    floor_mm: float,
+    alpha_min: float,
+) -> None:
+    """In place: winsorized running mean/variance of each length (NaN in ``measured``: skip).
+
+    The clip is the tolerance ``max(floor_rel * mean + floor_mm, 3 std)`` (where the pair cost
+    reaches its cap); the weight is ``max(1 / (count + 1), alpha_min)``.
+    """
+    for k in range(mean.shape[0]):
+        x = measured[k]
+        if not np.isfinite(x):
+            continue
+        tol = max(floor_rel * mean[k] + floor_mm, 3.0 * np.sqrt(var[k]))
+        dev = min(max(x - mean[k], -tol), tol)
+        a = max(1.0 / (count[k] + 1.0), alpha_min)
+        mean[k] += a * dev
+        var[k] = (1.0 - a) * (var[k] + a * dev * dev)
+        count[k] += 1.0
+
+
+@numba.njit(cache=True)
+def distances(pos: FloatArray, seen: BoolArray, a: IntArray, b: IntArray) -> FloatArray:
+    """(m,) mm |pos[a] - pos[b]| where both ends are seen (and a, b >= 0), else NaN."""
+    out = np.full(a.shape[0], np.nan)
+    for k in range(a.shape[0]):
+        i, j = a[k], b[k]
+        if i < 0 or j < 0 or not (seen[i] and seen[j]):
+            continue
+        d = 0.0
+        for c in range(3):
+            e = pos[i, c] - pos[j, c]
+            d += e * e
+        out[k] = np.sqrt(d)
+    return out
 
 
 def prior_sigma(ref: FloatArray, params: Params) -> FloatArray:

@@ -140,28 +140,83 @@ class MotionModel:
         params: Params,
         alpha: float,
     ) -> None:
-        """Take this frame's labeling: measured (J, 3) mm where ``seen``, ids (J,) (-1 unseen)."""
-        gap = t - self.seen_t
-        fresh = seen & (gap < 2.5 * max(t - self.t, 1e-6)) & np.isfinite(self.seen_t)
-        e = measured - pred
-        e2 = np.einsum("ij,ij->i", e, e) / 3.0
-        a = np.where(fresh, alpha, 0.0)
-        self.innov = np.where(fresh & (self.innov == 0), e2, (1 - a) * self.innov + a * e2)
-        v_new = (measured - self.seen_pos) / np.maximum(gap, 1e-6)[:, None]
-        self.vel = np.where(fresh[:, None], 0.5 * v_new + 0.5 * self.vel, self.vel)
-        back = seen & ~fresh
-        self.vel[back] = 0.0
-        decay = np.exp(-max(t - self.t, 0.0) / params.damping_s) if np.isfinite(self.t) else 0.0
-        self.vel[~seen] *= decay
-        self.seen_pos[seen] = measured[seen]
-        self.seen_t[seen] = t
-        self.pos = np.where(seen[:, None], measured, pred)
-        both = seen & seen[np.maximum(topo.parents, 0)]
-        both[0] = False
-        if both.any():
-            rel = (measured[both] - measured[topo.parents[both]]) @ head_rot  # R^T d per row
-            w = np.where(self.known[both], 0.3, 1.0)[:, None]
-            self.offset[both] = (1 - w) * self.offset[both] + w * rel
-            self.known[both] = True
-        self.last_id = np.where(seen, ids, -1)
+        """Take this frame's labeling: measured (J, 3) mm where ``seen``, ids (J,) (-1 unseen).
+
+        One compiled pass (:func:`update_motion`); ``pos`` becomes a new array.
+        """
+        self.pos = np.empty_like(self.pos)
+        update_motion(
+            float(t), float(self.t), measured, seen, ids, pred, head_rot, topo.parents,
+            float(params.damping_s), float(alpha), self.pos, self.vel, self.seen_pos,
+            self.seen_t, self.innov, self.offset, self.known, self.last_id,
+        )  # fmt: skip
         self.t = t
+
+
+@numba.njit(cache=True)
+def update_motion(
+    t: float,
+    t_prev: float,
+    measured: FloatArray,
+    seen: BoolArray,
+    ids: IntArray,
+    pred: FloatArray,
+    head_rot: FloatArray,
+    parents: IntArray,
+    damping_s: float,
+    alpha: float,
+    pos: FloatArray,
+    vel: FloatArray,
+    seen_pos: FloatArray,
+    seen_t: FloatArray,
+    innov: FloatArray,
+    offset: FloatArray,
+    known: BoolArray,
+    last_id: IntArray,
+) -> None:
+    """The motion model's update, in place (see :meth:`MotionModel.update`).
+
+    A joint seen now and at the previous frame (gap < 2.5 frame steps) updates its prediction
+    noise (running mean of the squared innovation per axis, weight ``alpha``) and its velocity
+    (half the new finite difference); a joint seen again after a gap restarts at zero velocity;
+    an unseen joint's velocity decays with ``damping_s``. Offsets to the parent (head frame,
+    room = R @ body) are blended 0.3 towards each measurement with both ends seen.
+    """
+    nj = parents.shape[0]
+    step = max(t - t_prev, 1e-6)
+    decay = np.exp(-max(t - t_prev, 0.0) / damping_s) if np.isfinite(t_prev) else 0.0
+    for j in range(nj):
+        if seen[j]:
+            gap = t - seen_t[j]
+            if np.isfinite(seen_t[j]) and gap < 2.5 * step:
+                e2 = 0.0
+                for c in range(3):
+                    e = measured[j, c] - pred[j, c]
+                    e2 += e * e
+                e2 /= 3.0
+                innov[j] = e2 if innov[j] == 0 else (1.0 - alpha) * innov[j] + alpha * e2
+                g = max(gap, 1e-6)
+                for c in range(3):
+                    vel[j, c] = 0.5 * (measured[j, c] - seen_pos[j, c]) / g + 0.5 * vel[j, c]
+            else:
+                vel[j, :] = 0.0
+            seen_pos[j, :] = measured[j]
+            seen_t[j] = t
+            pos[j, :] = measured[j]
+            last_id[j] = ids[j]
+        else:
+            for c in range(3):
+                vel[j, c] *= decay
+            pos[j, :] = pred[j]
+            last_id[j] = -1
+    for j in range(1, nj):
+        p = parents[j]
+        if p < 0 or not (seen[j] and seen[p]):
+            continue
+        w = 0.3 if known[j] else 1.0
+        for c in range(3):
+            rel = 0.0
+            for r in range(3):
+                rel += (measured[j, r] - measured[p, r]) * head_rot[r, c]
+            offset[j, c] = (1.0 - w) * offset[j, c] + w * rel
+        known[j] = True

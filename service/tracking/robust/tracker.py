@@ -28,7 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from service.tracking.robust import init as free
-from service.tracking.robust.bones import LengthModel, prior_center, prior_sigma, reference_lengths
+from service.tracking.robust.bones import (
+    LengthModel,
+    distances,
+    prior_center,
+    prior_sigma,
+    reference_lengths,
+)
 from service.tracking.robust.candidates import (
     forbid_unreachable,
     reserve_continued,
@@ -118,6 +124,7 @@ class RobustTracker:
         self._bone_dir = free.bone_directions(self._mean_pose, self.topo)
         self._no_dir = np.zeros_like(self._bone_dir)
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
+        self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -543,14 +550,8 @@ class RobustTracker:
         seen: BoolArray,
     ) -> None:
         t = self.topo
-        par = np.maximum(t.parents, 0)
-        both = seen & seen[par]
-        both[0] = False
-        lengths = np.where(both, np.linalg.norm(meas - meas[par], axis=1), np.nan)
-        subj.bones.learn(lengths, self.params, self.rate)
-        pb = seen[t.pair_a] & seen[t.pair_b]
-        plen = np.where(pb, np.linalg.norm(meas[t.pair_a] - meas[t.pair_b], axis=1), np.nan)
-        subj.pairs.learn(plen, self.params, self.rate)
+        subj.bones.learn(distances(meas, seen, self._joint_idx, t.parents), self.params, self.rate)
+        subj.pairs.learn(distances(meas, seen, t.pair_a, t.pair_b), self.params, self.rate)
 
     def _finish_free(
         self,

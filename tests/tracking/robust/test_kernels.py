@@ -195,3 +195,91 @@ def test_reserve_continued_matches_a_plain_loop() -> None:
         got = unary.copy()
         reserve_continued(cidx, got, ids, last, 0.5)
         np.testing.assert_array_equal(got, want)
+
+
+def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents, damping, alpha):
+    """The numpy version MotionModel.update had before it became one compiled pass."""
+    gap = t - m.seen_t
+    fresh = seen & (gap < 2.5 * max(t - m.t, 1e-6)) & np.isfinite(m.seen_t)
+    e = measured - pred
+    e2 = np.einsum("ij,ij->i", e, e) / 3.0
+    a = np.where(fresh, alpha, 0.0)
+    m.innov = np.where(fresh & (m.innov == 0), e2, (1 - a) * m.innov + a * e2)
+    v_new = (measured - m.seen_pos) / np.maximum(gap, 1e-6)[:, None]
+    m.vel = np.where(fresh[:, None], 0.5 * v_new + 0.5 * m.vel, m.vel)
+    m.vel[seen & ~fresh] = 0.0
+    decay = np.exp(-max(t - m.t, 0.0) / damping) if np.isfinite(m.t) else 0.0
+    m.vel[~seen] *= decay
+    m.seen_pos[seen] = measured[seen]
+    m.seen_t[seen] = t
+    m.pos = np.where(seen[:, None], measured, pred)
+    both = seen & seen[np.maximum(parents, 0)]
+    both[0] = False
+    if both.any():
+        rel = (measured[both] - measured[parents[both]]) @ head_rot
+        w = np.where(m.known[both], 0.3, 1.0)[:, None]
+        m.offset[both] = (1 - w) * m.offset[both] + w * rel
+        m.known[both] = True
+    m.last_id = np.where(seen, ids, -1)
+    m.t = t
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_motion_update_matches_reference(seed: int) -> None:
+    import copy
+
+    from service.tracking.robust.params import Params
+    from service.tracking.robust.prediction import MotionModel
+
+    rng = np.random.default_rng(seed)
+    topo = build_topology(parse_skeleton(SMALL))
+    nj = topo.n_joints
+    params = Params()
+    a = MotionModel.empty(nj)
+    b = copy.deepcopy(a)
+    t = 0.0
+    for _ in range(12):
+        t += float(rng.choice([1 / 120, 2 / 120, 0.3]))
+        measured = rng.normal(0, 300, (nj, 3))
+        seen = rng.random(nj) < 0.7
+        ids = np.where(seen, rng.integers(0, 5, nj), -1).astype(np.int64)
+        pred = rng.normal(0, 300, (nj, 3))
+        rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        a.update(t, measured, seen, ids, pred, rot, topo, params, 0.1)
+        _motion_update_reference(b, t, measured, seen, ids, pred, rot, topo.parents,
+                                 params.damping_s, 0.1)  # fmt: skip
+        for name in ("pos", "vel", "seen_pos", "seen_t", "innov", "offset", "known", "last_id"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_length_learning_matches_reference(seed: int) -> None:
+    from service.tracking.robust.bones import LengthModel, distances
+    from service.tracking.robust.params import Params
+
+    rng = np.random.default_rng(seed)
+    params = Params()
+    ref = rng.uniform(100, 500, 7)
+    model = LengthModel.from_reference(ref)
+    mean, var, count = ref.copy(), np.zeros(7), np.zeros(7)
+    for _ in range(40):
+        x = np.where(rng.random(7) < 0.8, ref + rng.normal(0, 40, 7), np.nan)
+        model.learn(x, params, 120.0)
+        for k in range(7):  # plain loop
+            if not np.isfinite(x[k]):
+                continue
+            tol = max(params.bone_floor_rel * mean[k] + params.bone_floor_mm, 3 * var[k] ** 0.5)
+            dev = min(max(x[k] - mean[k], -tol), tol)
+            w = max(1 / (count[k] + 1), params.learn_alpha(120.0))
+            mean[k] += w * dev
+            var[k] = (1 - w) * (var[k] + w * dev * dev)
+            count[k] += 1
+        np.testing.assert_allclose(model.mean, mean)
+        np.testing.assert_allclose(model.var, var, atol=1e-9)
+    pos = rng.normal(0, 300, (5, 3))
+    seen = np.array([True, True, False, True, True])
+    ia, ib = np.array([0, 1, 2, 3, -1]), np.array([1, 2, 3, 4, 0])
+    d = distances(pos, seen, ia, ib)
+    want = [np.linalg.norm(pos[i] - pos[j]) if i >= 0 and seen[i] and seen[j] else np.nan
+            for i, j in zip(ia, ib, strict=True)]  # fmt: skip
+    np.testing.assert_allclose(d, want)
