@@ -316,31 +316,57 @@ def _greedy(
 ) -> tuple[IntArray, float]:
     cost = np.inf
     for _ in range(GREEDY_ROUNDS):
-        markers = assigned_markers(prob, slots)
         unary = prob.unary.copy()
-        rows = np.arange(slots.shape[0])
-        mine = prob.unary[rows, slots]
-        clash = False
-        for m in np.unique(markers[markers >= 0]).tolist():
-            holders = np.flatnonzero(markers == m)
-            if holders.shape[0] > 1:
-                clash = True
-                keep = holders[np.argmin(mine[holders])]
-                for j in holders.tolist():
-                    if j != keep:
-                        unary[j, slots[j]] = np.inf
-        if not clash:
+        if not _keep_best_holders(prob.cidx, prob.unary, slots, unary):
             return slots, cost
         prob = replace(prob, unary=unary)
         slots, cost = _solve(topo, prob, chir_weight, cap)
-    markers = assigned_markers(prob, slots)
-    slots = slots.copy()
-    seen: set[int] = set()
-    for j, m in enumerate(markers.tolist()):
-        if m >= 0 and m in seen:
-            slots[j] = 0
-        seen.add(m)
+    slots = _drop_duplicates(prob.cidx, slots)
     return slots, evaluate(topo, prob, slots, chir_weight, cap)
+
+
+@numba.njit(cache=True)
+def _keep_best_holders(
+    cidx: IntArray, unary: FloatArray, slots: IntArray, out_unary: FloatArray
+) -> bool:
+    """Every marker held by several joints stays with the holder whose unary likes it most
+    (first such joint on ties): the others' slot becomes +inf in ``out_unary``. Returns
+    whether any marker was held twice."""
+    nj = slots.shape[0]
+    clash = False
+    for j in range(nj):
+        m = cidx[j, slots[j]]
+        if m < 0:
+            continue
+        best = j
+        shared = False
+        for k in range(nj):
+            if k != j and cidx[k, slots[k]] == m:
+                shared = True
+                if unary[k, slots[k]] < unary[best, slots[best]] or (
+                    unary[k, slots[k]] == unary[best, slots[best]] and k < best
+                ):
+                    best = k
+        if shared:
+            clash = True
+            if best != j:
+                out_unary[j, slots[j]] = np.inf
+    return clash
+
+
+@numba.njit(cache=True)
+def _drop_duplicates(cidx: IntArray, slots: IntArray) -> IntArray:
+    """``slots`` with every joint whose marker an earlier joint holds set to "not seen"."""
+    out = slots.copy()
+    for j in range(slots.shape[0]):
+        m = cidx[j, slots[j]]
+        if m < 0:
+            continue
+        for k in range(j):
+            if cidx[k, slots[k]] == m:
+                out[j] = 0
+                break
+    return out
 
 
 def _forbid(prob: Problem, joint: int, slot: int) -> Problem:
