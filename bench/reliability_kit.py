@@ -215,26 +215,6 @@ def expected_from_faults(stats: Counter[str], clean: int = 0) -> dict[str, int]:
 # -- the faulty sender ---------------------------------------------------------------------
 
 
-@dataclass
-class SendLog:
-    """What :func:`send_with_faults` did: the injector (``stats``), the shadow receiver, and
-    for each source frame number whether it went out intact, once and in order (``clean``)."""
-
-    injector: FaultInjector
-    shadow: Receiver
-    truth: dict[int, TruthFrame] = field(default_factory=dict)
-    faulty: set[int] = field(default_factory=set)
-    sent: int = 0
-    foreign: int = 0
-    duration: float = 0.0
-    late: int = 0  # datagrams sent more than 5 ms after their deadline (sender overload)
-    clean: int = 0  # frames of the clean head and tail (outside the injector's stats)
-
-    @property
-    def stats(self) -> Counter[str]:
-        return self.injector.stats
-
-
 def synth_items(
     scenario: str = "walk", *, rate: float = 60.0, seed: int = 1, count: int = 600
 ) -> list[ReplayItem]:
@@ -245,75 +225,21 @@ def synth_items(
 async def send_with_faults(
     items: Sequence[ReplayItem],
     target: tuple[str, int],
-    faults: FaultSpec | str | None,
+    faults: str | None,
     *,
     rate: float,
     seed: int = 0,
     clean_head: int = 30,
     clean_tail: int = 30,
-    stop: asyncio.Event | None = None,
-) -> SendLog:
-    """Send ``items`` to ``target`` at ``rate`` Hz through the fault injector.
-
-    The first ``clean_head`` and last ``clean_tail`` frames go out unharmed (a clean start and
-    end make the injected counts exact). Junk goes out from a second socket. Stops early when
-    ``stop`` is set.
-    """
-    spec = faults if isinstance(faults, FaultSpec) else parse_faults(faults)
-    log = SendLog(FaultInjector(spec, seed=seed), Receiver())
-    clean = FaultInjector(FaultSpec())
-    main = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    main.bind((LOCALHOST, 0))
-    foreign.bind((LOCALHOST, 0))
-    n = len(items)
-    t_start = time.perf_counter()
-    try:
-        for k, item in enumerate(items):
-            if stop is not None and stop.is_set():
-                break
-            deadline = t_start + k / rate
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            elif delay < -0.005:
-                log.late += 1
-            if item.truth is not None:
-                log.truth[item.frame.frame] = item.truth
-            injector = clean if k < clean_head or k >= n - clean_tail else log.injector
-            log.clean += injector is clean
-            if k == n - clean_tail:
-                _send_all(log, (main, foreign), target, log.injector.flush(), None)
-            sends = injector.plan(item.datagram, item.timestamp)
-            _send_all(log, (main, foreign), target, sends, item)
-        _send_all(log, (main, foreign), target, log.injector.flush(), None)
-    finally:
-        main.close()
-        foreign.close()
-        log.duration = time.perf_counter() - t_start
-    return log
-
-
-def _send_all(
-    log: SendLog,
-    socks: tuple[socket.socket, socket.socket],
-    target: tuple[str, int],
-    sends: Iterable[Send],
-    item: ReplayItem | None,
-) -> None:
-    """Send one frame's datagrams (main socket, or the foreign one for junk) and feed the
-    shadow; a frame that did not go out exactly once and intact is marked faulty."""
-    sends = list(sends)
-    if item is not None and [s.data for s in sends if not s.foreign] != [item.datagram]:
-        log.faulty.add(item.frame.frame)
-    for s in sends:
-        sock = socks[1] if s.foreign else socks[0]
-        sock.sendto(s.data, target)
-        log.shadow.feed(s.data)
-        if s.foreign:
-            log.foreign += 1
-        else:
-            log.sent += 1
+) -> Streamer:
+    """Send ``items`` once to ``target`` at ``rate`` Hz through the fault injector; the first
+    ``clean_head`` and last ``clean_tail`` frames go out unharmed (a clean start and end make
+    the injected counts exact). Returns the finished :class:`Streamer`."""
+    streamer = Streamer(
+        items, target, rate, faults=faults, seed=seed, loop=False,
+        clean_head=clean_head, clean_tail=clean_tail,
+    )  # fmt: skip
+    return await streamer.run()
 
 
 # -- clients -------------------------------------------------------------------------------
@@ -711,11 +637,15 @@ class Sampler:
 
 @dataclass
 class Streamer:
-    """Sends ``items`` round and round at ``rate`` Hz until stopped, as a controller that runs
-    on (counters keep rising across rounds), optionally through a fault injector.
+    """A paced UDP sender through the replay fault injector, with a shadow receiver.
 
-    ``sent_at`` maps each frame number to its send time (perf counter) for end-to-end latency
-    (kept for the last ``keep`` frames); ``shadow`` sees every datagram in wire order.
+    Sends ``items`` at ``rate`` Hz: once (``loop=False``; the first ``clean_head`` and last
+    ``clean_tail`` frames unharmed, ground truth kept in ``truth``), or round and round until
+    stopped, as a controller that runs on (counters keep rising across rounds; ``offset`` is
+    added to every counter). Junk goes out from a second ("foreign") socket. Every datagram
+    also goes, in wire order, through ``shadow`` (unless ``use_shadow`` is off: it costs the
+    sender ~0.1 ms a frame); ``faulty`` holds the frame numbers that did not go out once,
+    intact and in order; ``sent_at`` their send times (perf counter, the last ``keep``).
     """
 
     items: Sequence[ReplayItem]
@@ -723,64 +653,94 @@ class Streamer:
     rate: float
     faults: str | None = None
     seed: int = 0
+    loop: bool = True
+    clean_head: int = 0
+    clean_tail: int = 0
+    offset: int = 0
     keep: int = 100_000
-    sent: int = 0
-    foreign: int = 0
-    frames: int = 0
-    late: int = 0
-    sent_at: dict[int, float] = field(default_factory=dict)
-    shadow: Receiver = field(default_factory=Receiver)
-    injector: FaultInjector | None = None
+    use_shadow: bool = True
     stop: asyncio.Event = field(default_factory=asyncio.Event)
-    offset: int = 0  # added to every frame counter
-    use_shadow: bool = True  # off for overload runs: the shadow costs the sender ~0.1 ms a frame
-    faulty: set[int] = field(default_factory=set)  # frames not sent once, intact, in order
+    injector: FaultInjector = field(init=False)
+    shadow: Receiver = field(default_factory=Receiver)
+    sent_at: dict[int, float] = field(default_factory=dict)
+    truth: dict[int, TruthFrame] = field(default_factory=dict)
+    faulty: set[int] = field(default_factory=set)
+    sent: int = 0  # datagrams from the main socket
+    foreign: int = 0  # junk datagrams from the foreign socket
+    frames: int = 0  # source frames handled
+    clean: int = 0  # frames of the clean head and tail (outside the injector's stats)
+    late: int = 0  # frames sent more than 5 ms after their deadline (the sender was behind)
+    duration: float = 0.0
+
+    @property
+    def stats(self) -> Counter[str]:
+        return self.injector.stats
 
     async def run(self, seconds: float | None = None) -> Streamer:
-        spec = parse_faults(self.faults)
-        self.injector = FaultInjector(spec, seed=self.seed) if spec.active else None
-        main, foreign = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
-        main.bind((LOCALHOST, 0))
-        foreign.bind((LOCALHOST, 0))
+        """Send until done, ``stop`` is set or ``seconds`` have passed."""
+        self.injector = FaultInjector(parse_faults(self.faults), seed=self.seed)
+        clean = FaultInjector(FaultSpec())
+        socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+        for sock in socks:
+            sock.bind((LOCALHOST, 0))
         n = len(self.items)
         span = self.items[-1].timestamp - self.items[0].timestamp + 1 / self.rate
         t0 = time.perf_counter()
         end = None if seconds is None else t0 + seconds
         k = 0
         try:
-            while not self.stop.is_set() and (end is None or time.perf_counter() < end):
-                delay = t0 + k / self.rate - time.perf_counter()
+            while not self.stop.is_set() and (self.loop or k < n):
+                now = time.perf_counter()
+                if end is not None and now >= end:
+                    break
+                delay = t0 + k / self.rate - now
                 if delay > 0:
                     await asyncio.sleep(delay)
                 elif delay < -0.005:
                     self.late += 1
                     if k % 64 == 0:
                         await asyncio.sleep(0)
-                item, rounds = self.items[k % n], k // n
-                data = item.datagram
-                number = item.frame.frame + rounds * n + self.offset
-                if number != item.frame.frame:  # a new counter: rewrite the fr line only
-                    data = b"fr %d" % number + data[data.index(b"\r\n") :]
-                t = item.timestamp + rounds * span
-                sends = self.injector.plan(data, t) if self.injector else [Send(data)]
-                if [x.data for x in sends if not x.foreign] != [data]:
-                    self.faulty.add(number)
-                for s in sends:
-                    with contextlib.suppress(OSError):
-                        (foreign if s.foreign else main).sendto(s.data, self.target)
-                    if self.use_shadow:
-                        self.shadow.feed(s.data)
-                    self.foreign += s.foreign
-                    self.sent += not s.foreign
-                self.sent_at[number] = time.perf_counter()
-                if len(self.sent_at) > self.keep:
-                    del self.sent_at[number - self.keep]
+                self._frame(k, n, span, clean, socks)
                 k += 1
-                self.frames = k
+            self._send(self.injector.flush(), socks)
         finally:
-            main.close()
-            foreign.close()
+            for sock in socks:
+                sock.close()
+            self.duration = time.perf_counter() - t0
         return self
+
+    def _frame(
+        self, k: int, n: int, span: float, clean: FaultInjector, socks: list[socket.socket]
+    ) -> None:
+        item, rounds = self.items[k % n], k // n
+        data = item.datagram
+        number = item.frame.frame + rounds * n + self.offset
+        if number != item.frame.frame:  # a new counter: rewrite the fr line only
+            data = b"fr %d" % number + data[data.index(b"\r\n") :]
+        if not self.loop and item.truth is not None:
+            self.truth[number] = item.truth
+        harmless = not self.loop and (k < self.clean_head or k >= n - self.clean_tail)
+        if not self.loop and k == n - self.clean_tail:
+            self._send(self.injector.flush(), socks)  # a held-back frame goes before the tail
+        self.clean += harmless
+        injector = clean if harmless else self.injector
+        sends = injector.plan(data, item.timestamp + rounds * span)
+        if [x.data for x in sends if not x.foreign] != [data]:
+            self.faulty.add(number)
+        self._send(sends, socks)
+        self.sent_at[number] = time.perf_counter()
+        if len(self.sent_at) > self.keep:
+            self.sent_at.pop(number - self.keep, None)
+        self.frames = k + 1
+
+    def _send(self, sends: Iterable[Send], socks: list[socket.socket]) -> None:
+        for s in sends:
+            with contextlib.suppress(OSError):  # e.g. ICMP port unreachable while it restarts
+                socks[s.foreign].sendto(s.data, self.target)
+            if self.use_shadow:
+                self.shadow.feed(s.data)
+            self.foreign += s.foreign
+            self.sent += not s.foreign
 
 
 async def stream_forever(
