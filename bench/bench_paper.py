@@ -24,11 +24,11 @@ from numpy.typing import NDArray
 from replay.stream import Take
 from service.evaluation import LabelScore, labels_from_result
 from service.tracking.anthropometry import SegmentLengths, with_tolerances
-from service.tracking.init import reference_lengths
+from service.tracking.init import reference_lengths, reference_widths
 from service.tracking.paper_tracker import PaperTracker
 from service.tracking.pca_init import PcaInitializer
 from service.tracking.skeleton import Skeleton, load_skeleton
-from service.tracking.tree_init import TreeInitializer
+from service.tracking.tree_init import WIDTH_PAIRS, TreeInitializer, with_width_tolerances
 from service.tracking.types import FrameInput
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
@@ -96,6 +96,17 @@ def measured_lengths(take: Take, sk: Skeleton) -> SegmentLengths:
     return with_tolerances(sk, np.array(out))
 
 
+def measured_widths(take: Take, sk: Skeleton) -> dict[tuple[str, str], tuple[float, float]]:
+    """The subject's shoulder and pelvic widths (median marker distances), as a tape measure."""
+    slot = {lab: i for i, lab in enumerate(take.labels) if lab is not None}
+    widths = {}
+    for a, b in WIDTH_PAIRS:
+        if a in slot and b in slot:
+            d = np.linalg.norm(take.markers[:, slot[a]] - take.markers[:, slot[b]], axis=1)
+            widths[(a, b)] = float(np.nanmedian(d))
+    return with_width_tolerances(widths)
+
+
 def sampled_frames(take: Take, n: int, rng: np.random.Generator) -> Iterator[int]:
     """n random frames where the head and every joint marker are visible."""
     markers = take.markers
@@ -148,8 +159,12 @@ def bench_pca() -> None:
 
 
 # -- 6.2 tree ---------------------------------------------------------------------------------
+Widths = dict[tuple[str, str], tuple[float, float]]
+TreeItem = tuple[FrameInput, NDArray[np.int64], SegmentLengths, SegmentLengths, Widths, Widths]
+
+
 def _tree_rate(
-    items: list[tuple[FrameInput, NDArray[np.int64], SegmentLengths, SegmentLengths]],
+    items: list[TreeItem],
     sk: Skeleton,
     tree_ms: list[float] | None = None,
 ) -> dict[str, str]:
@@ -158,10 +173,11 @@ def _tree_rate(
         for constraints in (False, True):
             ok = 0
             nodes = []
-            for frame, rows, measured, estimated in items:
+            for frame, rows, measured, estimated, m_widths, e_widths in items:
                 lengths = measured if lengths_kind == "measured" else estimated
+                widths = m_widths if lengths_kind == "measured" else e_widths
                 t0 = time.perf_counter()
-                tree = TreeInitializer(sk, lengths, constraints=constraints).fit(
+                tree = TreeInitializer(sk, lengths, constraints=constraints, widths=widths).fit(
                     frame.markers, frame.body_positions[0], frame.body_rotations[0]
                 )
                 if tree_ms is not None and constraints and lengths_kind == "measured":
@@ -180,9 +196,11 @@ def bench_tree(tree_ms: list[float]) -> None:
         "Fully correct frames (every joint's marker right). *measured*: the subject's own "
         "segment lengths (median over the capture, as a tape measure would give); *estimated*: "
         "from the head body's height with standard ratios (no measurements). *without* = best "
-        "leaf per chain, chains checked only for their side; *with* = the additional "
-        "constraints (one marker per chain, left/right from the head). Nodes = median nodes "
-        "expanded per frame.\n"
+        "leaf per chain, absolute mm costs, chains checked only for their side (the paper's "
+        "tree); *with* = the additional constraints (one marker per chain by branch and "
+        "bound, left/right from the head, per-tolerance costs, shoulder and pelvic widths, "
+        "joint flexion limits, toe forward and below the ankle as a soft cue). Nodes = median "
+        "nodes expanded per frame.\n"
     )
     print(
         "| poses | frames | measured, without | measured, with | estimated, without | "
@@ -203,14 +221,16 @@ def bench_tree(tree_ms: list[float]) -> None:
         label = "real (4 captures), " + ("+ distractors" if distractors else "paper markers")
         groups.append((label, sk17, takes))
     for label, sk, takes in groups:
-        items = []
+        items: list[TreeItem] = []
         per = (40 if "distractors" in label else 150) // len(takes) + 1
         for take in takes:
             measured = measured_lengths(take, sk)
+            m_widths = measured_widths(take, sk)
             for k in sampled_frames(take, per, rng):
                 frame, _, _, rows = frame_of(take, k, sk, rng)
                 estimated = reference_lengths(sk, None, frame.body_positions[0])
-                items.append((frame, rows, measured, estimated))
+                e_widths = reference_widths(None, frame.body_positions[0])
+                items.append((frame, rows, measured, estimated, m_widths, e_widths))
         r = _tree_rate(items, sk, tree_ms if "paper markers" in label else None)
         print(
             f"| {label} | {len(items)} | {r['measured/without']} | {r['measured/with']} | "

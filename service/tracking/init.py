@@ -21,7 +21,7 @@ from service.tracking.anthropometry import (
 from service.tracking.pca_init import PcaInitializer, looks_like_tpose
 from service.tracking.skeleton import Skeleton
 from service.tracking.som import SelfOrganizingMap
-from service.tracking.tree_init import TreeInitializer
+from service.tracking.tree_init import TreeInitializer, widths_from_anthropometry
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -60,6 +60,16 @@ def reference_lengths(
     head_z = float(np.clip(head_position[2], 1000.0, 2200.0))
     estimate = estimate_from_head(head_z)
     return segment_lengths(skeleton, estimate, estimated=True)
+
+
+def reference_widths(
+    anthropometry: Anthropometry | None, head_position: FloatArray
+) -> dict[tuple[str, str], tuple[float, float]]:
+    """Shoulder and pelvic widths (mm, tolerance mm) for the tree's cross-chain constraints."""
+    if anthropometry is not None:
+        return widths_from_anthropometry(anthropometry)
+    head_z = float(np.clip(head_position[2], 1000.0, 2200.0))
+    return widths_from_anthropometry(estimate_from_head(head_z), estimated=True)
 
 
 def initialize(
@@ -110,7 +120,10 @@ def initialize(
             score,
         )
     lengths = reference_lengths(skeleton, anthropometry, head_position)
-    tree = TreeInitializer(skeleton, lengths, constraints=constraints, node_budget=node_budget)
+    widths = reference_widths(anthropometry, head_position)
+    tree = TreeInitializer(
+        skeleton, lengths, constraints=constraints, node_budget=node_budget, widths=widths
+    )
     tree.fit(markers, head_position, head_rotation)
     return InitResult(
         "tree",

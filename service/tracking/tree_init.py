@@ -22,8 +22,11 @@ tell left from right. The paper's "additional constraints" (``constraints=True``
   one's first ``side_joints`` markers (default 2: shoulder and elbow, pelvis and knee) must each
   lie further to the subject's left than their twins, along ``R @ head_axes[0]``. Checking the
   second joint too stops legs from crossing below the pelvis (synthetic poses with estimated
-  lengths: 62 % -> 82 % fully correct); checking whole chains rejects real crossed-arm poses.
-
+  lengths: 62 % -> 82 % fully correct); checking whole chains rejects real crossed-arm poses;
+* widths across chains (``widths``): the paper's 13 measurements include shoulder width and
+  pelvic width, which parent-child lengths never use; the combination adds the relative error of
+  the l/r shoulder and l/r pelvis marker distances, so a leg cannot take the other side's pelvis
+  marker and an arm cannot start at a marker the width rules out;
 * relative costs: each segment's error is divided by its tolerance, so 20 mm off a 127 mm
   foot weighs more than 20 mm off a 460 mm thigh (``relative``, default on with the
   constraints); the pruning bound is then ``prune`` x max(segments so far, 2) tolerances, so a
@@ -48,7 +51,14 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from service.tracking.anthropometry import SegmentLengths
+from service.tracking.anthropometry import (
+    ESTIMATED_TOLERANCE,
+    TOLERANCE,
+    TOLERANCE_FLOOR,
+    WIDE_TOLERANCE,
+    Anthropometry,
+    SegmentLengths,
+)
 from service.tracking.skeleton import Skeleton, head_frame
 from service.tracking.som import pairwise_sq_distances
 
@@ -97,13 +107,17 @@ class TreeInitializer:
     Parameters: ``lengths`` reference segment lengths and tolerances (``anthropometry``);
     ``prune`` abandon a branch when its accumulated cost exceeds ``prune`` x the summed
     tolerances of its segments; ``node_budget`` maximum nodes kept over the whole tree;
-    ``k_best`` leaves kept per chain for the combination; ``constraints`` and ``side_joints``
-    see the module doc.
+    ``k_best`` leaves kept per chain for the combination; ``constraints``, ``side_joints``,
+    ``relative``, ``angle_limits`` (default ``JOINT_ANGLE_LIMITS``), ``cue_weight`` see the
+    module doc; ``widths`` joint pair -> (distance, tolerance) mm across chains (shoulder and
+    pelvic width, see ``widths_from_anthropometry``), used by the combination.
 
     Learned: ``marker_index_`` (J,) int (-1 for the head / unassigned), ``positions_`` (J, 3) mm
-    (NaN where unassigned), ``cost_`` total accumulated cost (mm, inf if a chain found no leaf),
-    ``chain_costs_`` per chain, ``nodes_expanded_`` nodes kept, ``nodes_evaluated_`` candidate
-    nodes costed, ``truncated_`` True when the budget cut the tree, ``success_``.
+    (NaN where unassigned), ``cost_`` total accumulated length error (mm, inf if a chain found
+    no leaf), ``chain_costs_`` per chain (mm), ``combination_cost_`` the branch and bound's
+    objective (chain costs, cues and width terms; in tolerances when ``relative``; NaN without
+    constraints), ``nodes_expanded_`` nodes kept, ``nodes_evaluated_`` candidate nodes costed,
+    ``truncated_`` True when the budget cut the tree, ``success_``.
     """
 
     def __init__(
@@ -148,6 +162,7 @@ class TreeInitializer:
         head_position = np.asarray(head_position, np.float64)
         pts = np.vstack([markers, head_position])  # row n is the head
         dist = np.sqrt(pairwise_sq_distances(pts, markers))  # (n + 1, n)
+        self._dist = dist
         right = head_frame(head_rotation, sk)[0]
         self._lateral = (markers - head_position) @ right
         self._sides = self._chain_sides()
@@ -171,6 +186,7 @@ class TreeInitializer:
         for name, joints in sk.chains.items():
             found = self._expand_chain(name, joints, dist, budget // len(sk.chains))
             leaves.append(found)
+        self.combination_cost_ = math.nan
         if self.constraints:
             choice = self._best_combination(leaves)
         else:
@@ -285,6 +301,18 @@ class TreeInitializer:
             gap = (self._lateral[mine] - self._lateral[other]) * self._sides[name]
             return bool(np.all(gap > 0))
 
+        pairs = self._pair_terms(leaves)
+        relative = self._relative
+
+        def pair_cost(c: int, k: int) -> float:
+            total = 0.0
+            for other, pos_other, pos_mine, length, tol in pairs[c]:
+                a = int(leaves[other].paths[chosen[other], pos_other])
+                b = int(leaves[c].paths[k, pos_mine])
+                err = abs(float(self._dist[a, b]) - length)
+                total += err / tol if relative else err
+            return total
+
         def search(c: int, used: int, cost: float) -> None:
             nonlocal best_cost, best
             if c == len(leaves):
@@ -296,12 +324,35 @@ class TreeInitializer:
                     break  # leaves are sorted: nothing cheaper follows
                 if masks[c][k] & used or not side_ok(c, k):
                     continue
+                extra = pair_cost(c, k) if pairs[c] else 0.0
+                if cost + leaf_cost + extra + rest[c + 1] >= best_cost:
+                    continue
                 chosen.append(k)
-                search(c + 1, used | masks[c][k], cost + float(leaf_cost))
+                search(c + 1, used | masks[c][k], cost + float(leaf_cost) + extra)
                 chosen.pop()
 
         search(0, 0, 0.0)
+        self.combination_cost_ = best_cost
         return best
+
+    def _pair_terms(
+        self, leaves: list[ChainLeaves]
+    ) -> list[list[tuple[int, int, int, float, float]]]:
+        """Per chain c: (other chain < c, joint position there, position in c, length, tol)."""
+        sk = self.skeleton
+        out: list[list[tuple[int, int, int, float, float]]] = [[] for _ in leaves]
+        where = {j: (c, k) for c, lv in enumerate(leaves) for k, j in enumerate(lv.joints)}
+        for (a_name, b_name), (length, tol) in (self.widths or {}).items():
+            if a_name not in sk.joints or b_name not in sk.joints:
+                continue
+            ca, ka = where[sk.index(a_name)]
+            cb, kb = where[sk.index(b_name)]
+            if ca == cb:
+                continue
+            if ca > cb:
+                ca, ka, cb, kb = cb, kb, ca, ka
+            out[cb].append((ca, ka, kb, float(length), float(tol)))
+        return out
 
     def _store(
         self,
@@ -325,6 +376,40 @@ class TreeInitializer:
         took = self.marker_index_ >= 0
         self.positions_[took] = markers[self.marker_index_[took]]
         self.positions_[sk.head] = head_position
+
+
+WIDTH_PAIRS: tuple[tuple[str, str], ...] = (("l_shoulder", "r_shoulder"), ("l_pelvis", "r_pelvis"))
+
+
+def widths_from_anthropometry(
+    anthropometry: Anthropometry, *, estimated: bool = False
+) -> dict[tuple[str, str], tuple[float, float]]:
+    """Cross-chain distances (mm, tolerance mm) from the paper's shoulder and pelvic widths.
+
+    The 13 measurements include both widths, which parent-child lengths never use: the two
+    shoulder markers and the two pelvis markers must lie about that far apart.
+    """
+    a = anthropometry
+    return with_width_tolerances(
+        dict(zip(WIDTH_PAIRS, (a.shoulder_width, a.pelvic_width), strict=True)),
+        estimated=estimated,
+    )
+
+
+def with_width_tolerances(
+    widths: Mapping[tuple[str, str], float], *, estimated: bool = False
+) -> dict[tuple[str, str], tuple[float, float]]:
+    """Widths (mm) by joint pair -> (width, tolerance) mm, as ``anthropometry.with_tolerances``.
+
+    Shoulders move (shrugging, reaching: ±15 %), pelvis markers sit on bone (±5 %), both + 15 mm;
+    ``estimated`` widens both to at least ±15 %.
+    """
+    out = {}
+    for pair, width in widths.items():
+        rel = WIDE_TOLERANCE if "shoulder" in pair[0] else TOLERANCE
+        rel = max(rel, ESTIMATED_TOLERANCE) if estimated else rel
+        out[pair] = (float(width), rel * float(width) + TOLERANCE_FLOOR)
+    return out
 
 
 def _base(name: str) -> str:

@@ -7,7 +7,7 @@ import pytest
 
 from service.tracking.anthropometry import lengths_from_positions
 from service.tracking.skeleton import Skeleton, tpose_positions
-from service.tracking.tree_init import TreeInitializer
+from service.tracking.tree_init import TreeInitializer, widths_from_anthropometry
 
 from .poses import Pose, bend_pose, make_pose
 
@@ -105,3 +105,90 @@ def test_bad_parameters(paper19: Skeleton, kw: dict[str, float], message: str) -
     lengths = lengths_from_positions(paper19, tpose_positions(paper19))
     with pytest.raises(ValueError, match=message):
         TreeInitializer(paper19, lengths, **kw).fit(np.zeros((20, 3)), np.zeros(3), np.eye(3))
+
+
+def test_widths_from_the_anthropometry() -> None:
+    from service.tracking.anthropometry import estimate_from_height
+
+    a = estimate_from_height(1800.0)
+    w = widths_from_anthropometry(a)
+    assert w[("l_shoulder", "r_shoulder")] == pytest.approx(
+        (a.shoulder_width, 0.15 * a.shoulder_width + 15)
+    )
+    assert w[("l_pelvis", "r_pelvis")] == pytest.approx(
+        (a.pelvic_width, 0.05 * a.pelvic_width + 15)
+    )
+    wide = widths_from_anthropometry(a, estimated=True)
+    assert wide[("l_pelvis", "r_pelvis")][1] == pytest.approx(0.15 * a.pelvic_width + 15)
+
+
+def test_widths_enter_the_combination(paper19: Skeleton) -> None:
+    rng = np.random.default_rng(3)
+    pose, lengths = _bent(paper19, rng)
+    args = (pose.markers, pose.head_position, pose.head_rotation)
+    pelvis = np.linalg.norm(
+        pose.markers[pose.labels()[paper19.index("l_pelvis")]]
+        - pose.markers[pose.labels()[paper19.index("r_pelvis")]]
+    )
+    plain = TreeInitializer(paper19, lengths).fit(*args)
+    right = TreeInitializer(paper19, lengths, widths={("l_pelvis", "r_pelvis"): (pelvis, 10.0)})
+    wrong = TreeInitializer(
+        paper19, lengths, widths={("l_pelvis", "r_pelvis"): (pelvis + 100.0, 10.0)}
+    )
+    right.fit(*args)
+    wrong.fit(*args)
+    assert right.marker_index_.tolist() == pose.labels().tolist()
+    assert right.combination_cost_ == pytest.approx(plain.combination_cost_, abs=1e-9)
+    # the same labels cost 10 tolerances more when the width is 100 mm off (or another
+    # combination is chosen that is cheaper than that)
+    assert wrong.combination_cost_ > plain.combination_cost_ + 1.0
+    assert wrong.combination_cost_ <= plain.combination_cost_ + 10.0 + 1e-9
+
+
+def test_toe_cue_breaks_an_ankle_toe_tie(paper19: Skeleton) -> None:
+    """Toe placed so knee-toe = reference shank and the ankle 4 mm off: by lengths alone the
+    swapped assignment (ankle <- toe marker, foot <- ankle marker) fits better."""
+    from service.tracking.skeleton import head_frame
+
+    rng = np.random.default_rng(4)
+    fooled = tested = 0
+    for trial in range(12):
+        pose, lengths = _bent(paper19, rng)
+        labels = pose.labels()
+        _, fwd, up = head_frame(pose.head_rotation, paper19)
+        down_ahead = fwd - up  # where the cue says a toe is: forward of and below the ankle
+        markers = pose.markers.copy()
+        cue_holds = True
+        for side in "lr":
+            k, a, f = (paper19.index(f"{side}_{j}") for j in ("knee", "ankle", "foot"))
+            knee = markers[labels[k]]
+            shank = lengths.by_child[a]
+            axis = markers[labels[a]] - knee
+            axis /= np.linalg.norm(axis)
+            ankle = knee + (shank + 4.0) * axis
+            ahead = down_ahead - (down_ahead @ axis) * axis
+            ahead /= np.linalg.norm(ahead)
+            # the toe on the sphere of radius `shank` around the knee, `foot` from the ankle
+            angle = 2 * np.arcsin(lengths.by_child[f] / (2 * shank))
+            toe = knee + shank * (np.cos(angle) * axis + np.sin(angle) * ahead)
+            markers[labels[a]], markers[labels[f]] = ankle, toe
+            along = (toe - ankle) @ down_ahead / np.linalg.norm(toe - ankle) / np.sqrt(2)
+            cue_holds &= bool(along > 0.3)  # clearly: a near-tie needs a clear cue
+        if not cue_holds:  # a shank swung far forward puts the toe above the ankle: no tie-break
+            continue
+        tested += 1
+        args = (markers, pose.head_position, pose.head_rotation)
+        ankles = [paper19.index(f"{side}_ankle") for side in "lr"]
+        feet = [paper19.index(f"{side}_foot") for side in "lr"]
+
+        def took(tree: TreeInitializer, joints: list[int]) -> set[int]:
+            return set(tree.marker_index_[joints].tolist())
+
+        # (legs may also cross in a random bend, a separate matter: compare marker sets)
+        blind = TreeInitializer(paper19, lengths, cue_weight=0.0).fit(*args)
+        fooled += took(blind, ankles) == set(labels[feet].tolist())
+        cued = TreeInitializer(paper19, lengths).fit(*args)
+        assert took(cued, ankles) == set(labels[ankles].tolist()), trial
+        assert took(cued, feet) == set(labels[feet].tolist()), trial
+    assert tested >= 5
+    assert fooled >= tested - 1  # lengths alone prefer the swap
