@@ -40,6 +40,7 @@ from service.tracking.robust.candidates import (
     reserve_continued,
     select_candidates,
 )
+from service.tracking.robust.confidence import joint_confidence
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
 from service.tracking.robust.reid import relabelings
@@ -502,17 +503,13 @@ class RobustTracker:
         if seen[1:].any():
             subj.last_seen_any = t
         # Confidence: structural fit, agreement with the state-free solve, track age.
-        sig_out = np.where(seen, p.noise_mm, sig)
-        struct = self._structure(subj, subj.motion.pos, sig_out, seen, axis)
-        age = np.minimum(1.0, (subj.streak + 1) / (p.commit_frames + 1))
-        conf = np.exp(-0.5 * struct) * np.where(agree, 1.0, 0.7) * age
-        gap = np.maximum(t - subj.motion.seen_t, 0.0)
-        conf = np.where(seen, conf, 0.5 * np.exp(-gap / max(4 * p.long_gap_s, 1e-3)))
-        conf[0] = 1.0
-        status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.PREDICTED))
-        if subj.coasting:
-            status[0] = int(JointStatus.PREDICTED)
-            conf[0] = 0.5
+        tp = self.topo
+        conf, status = joint_confidence(
+            tp.parents, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right, subj.motion.pos,
+            seen, sig, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
+            subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap, agree, subj.streak,
+            p.commit_frames, subj.motion.seen_t, t, p.long_gap_s, subj.coasting,
+        )  # fmt: skip
         midx_out = midx.copy()
         midx_out[0] = -1
         res = SubjectResult(
@@ -521,8 +518,8 @@ class RobustTracker:
             confidence=float(np.mean(conf)),
             positions=subj.motion.pos.copy(),
             marker_index=midx_out.astype(np.int64),
-            status=status.astype(np.int64),
-            joint_confidence=np.clip(conf, 0.0, 1.0),
+            status=status,
+            joint_confidence=conf,
         )
         return res, reinit
 

@@ -1,0 +1,77 @@
+"""Per-joint confidence and status of a tracked subject, one compiled pass.
+
+Measured joints: structural fit (the state-free labeling cost of the bones and torso pairs
+each joint takes part in) x agreement with the state-free solve (0.7 if it labels the joint
+otherwise) x track age (frames measured, saturating after ``commit_frames`` + 1). Predicted
+joints: 0.5, decaying with the time unseen (time constant ``4 * long_gap_s``). The head is 1
+(0.5 and ``predicted`` while its body is coasting).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.robust.solver import labeling_cost
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+MEASURED = 0
+PREDICTED = 1
+
+
+@numba.njit(cache=True)
+def joint_confidence(
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    pos: FloatArray,
+    seen: BoolArray,
+    sig: FloatArray,
+    noise_mm: float,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    cap: float,
+    agree: BoolArray,
+    streak: IntArray,
+    commit_frames: int,
+    seen_t: FloatArray,
+    t: float,
+    long_gap_s: float,
+    coasting: bool,
+) -> tuple[FloatArray, IntArray]:
+    """(J,) confidence in [0, 1] and (J,) status (0 measured, 1 predicted)."""
+    nj = parents.shape[0]
+    s = np.empty(nj)
+    for j in range(nj):
+        s[j] = noise_mm if seen[j] else sig[j]
+    struct = labeling_cost(
+        parents, pair_a, pair_b, chir_left, chir_right, pos, s, seen, bone_len, bone_sig,
+        pair_len, pair_sig, axis, chir_weight, cap,
+    )  # fmt: skip
+    conf = np.empty(nj)
+    status = np.empty(nj, np.int64)
+    tau = max(4.0 * long_gap_s, 1e-3)
+    for j in range(nj):
+        if seen[j]:
+            age = min(1.0, (streak[j] + 1) / (commit_frames + 1))
+            c = np.exp(-0.5 * struct[j]) * (1.0 if agree[j] else 0.7) * age
+            status[j] = MEASURED
+        else:
+            c = 0.5 * np.exp(-max(t - seen_t[j], 0.0) / tau)
+            status[j] = PREDICTED
+        conf[j] = min(max(c, 0.0), 1.0)
+    conf[0] = 1.0
+    if coasting:
+        conf[0] = 0.5
+        status[0] = PREDICTED
+    return conf, status
