@@ -31,6 +31,10 @@ tell left from right. The paper's "additional constraints" (``constraints=True``
   foot weighs more than 20 mm off a 460 mm thigh (``relative``, default on with the
   constraints); the pruning bound is then ``prune`` x max(segments so far, 2) tolerances, so a
   chain whose head segment alone is far off (a nodding head) is not lost at the first level;
+  and a marker distance shorter than the reference costs ``shrink_weight`` (0.5) of one as
+  much longer: flexion and skin sliding shorten distances across a joint far more than anything
+  lengthens them (measured on the real captures, 1st/99th percentile around the median:
+  head-shoulder -38/+16 %, pelvis-knee -37/+8 %, shoulder-elbow -16/+2 %);
 * joint ranges: the angle at a joint between its parent's and child's markers may not be below
   ``JOINT_ANGLE_LIMITS`` (flexion limits: elbow, knee, wrist, ankle), from distances only;
 * soft direction cues in the head body's frame (``DIRECTION_CUES``): the toe marker lies
@@ -134,7 +138,9 @@ class TreeInitializer:
         angle_limits: Mapping[str, tuple[float, float]] | None = None,
         widths: Mapping[tuple[str, str], tuple[float, float]] | None = None,
         cue_weight: float = 1.0,
+        shrink_weight: float = 0.5,
     ) -> None:
+        self.shrink_weight = shrink_weight
         self.widths = widths
         self.cue_weight = cue_weight
         self.skeleton = skeleton
@@ -224,8 +230,15 @@ class TreeInitializer:
                 parent_marker = np.full(len(paths), n, dtype=np.int64)
             else:
                 parent_marker = paths[:, pos_in_chain[parent]]
-            err_mm = np.abs(length - dist[parent_marker])  # (F, n)
-            cost = acc[:, None] + (err_mm / tol if relative else err_mm)
+            signed = dist[parent_marker] - length  # (F, n)
+            err_mm = np.abs(signed)
+            if relative:
+                # flexion shortens a marker distance across a joint far more than anything
+                # lengthens it: a shortfall costs ``shrink_weight`` of an excess
+                scaled = np.where(signed < 0, self.shrink_weight * err_mm, err_mm)
+                cost = acc[:, None] + scaled / tol
+            else:
+                cost = acc[:, None] + err_mm
             cost_mm = acc_mm[:, None] + err_mm
             self.nodes_evaluated_ += cost.size
             cue = self._cues.get(_base(sk.joints[j])) if self._cues else None

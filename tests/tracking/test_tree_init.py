@@ -192,3 +192,25 @@ def test_toe_cue_breaks_an_ankle_toe_tie(paper19: Skeleton) -> None:
         assert took(cued, feet) == set(labels[feet].tolist()), trial
     assert tested >= 5
     assert fooled >= tested - 1  # lengths alone prefer the swap
+
+
+def test_relative_costs_and_shortfall(paper19: Skeleton) -> None:
+    """Errors count per tolerance, and a too-short distance half as much as a too-long one."""
+    pose = make_pose(paper19, heading=0.4)
+    lengths = lengths_from_positions(paper19, pose.joints)
+    labels = pose.labels()
+    costs = {}
+    for name, step in (("long", 6.0), ("short", -6.0)):
+        markers = pose.markers.copy()
+        ankle, foot = labels[paper19.index("l_ankle")], labels[paper19.index("l_foot")]
+        along = markers[foot] - markers[ankle]
+        markers[foot] += step * along / np.linalg.norm(along)
+        tree = TreeInitializer(paper19, lengths).fit(
+            markers, pose.head_position, pose.head_rotation
+        )
+        assert tree.marker_index_.tolist() == labels.tolist()
+        assert tree.cost_ == pytest.approx(6.0)  # mm, whatever the sign
+        costs[name] = tree.combination_cost_
+    tol = lengths.tolerance_by_child[paper19.index("l_foot")]
+    assert costs["long"] == pytest.approx(6.0 / tol)
+    assert costs["short"] == pytest.approx(0.5 * 6.0 / tol)
