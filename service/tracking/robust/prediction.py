@@ -108,24 +108,16 @@ class MotionModel:
         head_pos (3,) and head_rot (3, 3) are this frame's head body (room = R @ body + pos).
         reach (J,) mm bounds the std: the joint's distance along the tree from the head.
         """
-        gap = np.maximum(t - self.seen_t, 0.0)
-        tau = params.damping_s
-        travel = tau * (1.0 - np.exp(-gap / tau))
-        pred = self.seen_pos + self.vel * travel[:, None]
-        pred[0] = head_pos
-        follow = (gap > params.long_gap_s) & self.known
-        follow[0] = False
-        if follow.any():
-            for j in np.flatnonzero(follow):
-                pred[j] = pred[topo.parents[j]] + head_rot @ self.offset[j]
         sig0 = params.prediction_sigma0(dt_frame)
-        noise = np.sqrt(np.maximum(self.innov, sig0 * sig0))
-        grow = params.speed_typ_mm_s * np.maximum(gap - dt_frame, 0.0)
-        sigma = np.minimum(np.sqrt(noise * noise + grow * grow), np.maximum(reach, noise))
-        never = ~np.isfinite(self.seen_t)
-        pred[never] = head_pos
-        sigma[never] = reach[never]
-        sigma[0] = params.noise_mm
+        pred: FloatArray
+        sigma: FloatArray
+        noise: FloatArray
+        pred, sigma, noise = predict_joints(
+            float(t), self.seen_pos, self.seen_t, self.vel, self.innov, self.offset, self.known,
+            head_pos, head_rot, topo.parents, reach, float(params.damping_s),
+            float(params.long_gap_s), float(sig0), float(params.speed_typ_mm_s),
+            float(dt_frame), float(params.noise_mm),
+        )  # fmt: skip
         return pred, sigma, noise
 
     def update(
@@ -220,3 +212,55 @@ def update_motion(
                 rel += (measured[j, r] - measured[p, r]) * head_rot[r, c]
             offset[j, c] = (1.0 - w) * offset[j, c] + w * rel
         known[j] = True
+
+
+@numba.njit(cache=True)
+def predict_joints(
+    t: float,
+    seen_pos: FloatArray,
+    seen_t: FloatArray,
+    vel: FloatArray,
+    innov: FloatArray,
+    offset: FloatArray,
+    known: BoolArray,
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    parents: IntArray,
+    reach: FloatArray,
+    damping_s: float,
+    long_gap_s: float,
+    sig0: float,
+    speed_typ: float,
+    dt_frame: float,
+    noise_mm: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The prediction of :meth:`MotionModel.predict` in one pass (parents before children)."""
+    nj = parents.shape[0]
+    pred = np.empty((nj, 3))
+    sigma = np.empty(nj)
+    noise = np.empty(nj)
+    for j in range(nj):
+        gap = max(t - seen_t[j], 0.0)
+        travel = damping_s * (1.0 - np.exp(-gap / damping_s))
+        if j == 0:
+            pred[j, :] = head_pos
+        elif gap > long_gap_s and known[j]:
+            p = parents[j]
+            for c in range(3):
+                rel = 0.0
+                for r in range(3):
+                    rel += head_rot[c, r] * offset[j, r]
+                pred[j, c] = pred[p, c] + rel
+        else:
+            for c in range(3):
+                pred[j, c] = seen_pos[j, c] + vel[j, c] * travel
+        nz = np.sqrt(max(innov[j], sig0 * sig0))
+        noise[j] = nz
+        grow = speed_typ * max(gap - dt_frame, 0.0)
+        sigma[j] = min(np.sqrt(nz * nz + grow * grow), max(reach[j], nz))
+    for j in range(nj):  # after the pass: a child may follow a never-seen parent's old estimate
+        if not np.isfinite(seen_t[j]):
+            pred[j, :] = head_pos
+            sigma[j] = reach[j]
+    sigma[0] = noise_mm
+    return pred, sigma, noise
