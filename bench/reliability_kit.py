@@ -34,7 +34,7 @@ import time
 import urllib.error
 import urllib.request
 from collections import Counter
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -196,23 +196,38 @@ def mismatches(exp: Expected, got: Counts, *, foreign: int = 0) -> list[str]:
     return out
 
 
-def expected_from_faults(stats: Counter[str], clean: int = 0) -> dict[str, int]:
+def expected_from_faults(stats: Mapping[str, float], clean: int = 0) -> dict[str, int]:
     """What the injector's summary implies for a receiver, for the *clean* kinds only (loss,
     burst, pause, dup, reorder, junk; no truncate/corrupt), a clean start and a clean end:
     a lost, withheld or reordered frame is counted missed when the gap is seen; a reordered one
     then arrives late (``reordered``); every junk datagram is invalid. ``clean``: frames sent
-    outside the injector (a clean head and tail)."""
+    outside the injector (a clean head and tail). ``stats``: ``FaultInjector.stats`` or
+    ``ReplayServer.stats``."""
+    g = {k: int(stats.get(k, 0)) for k in ("sent", "junk", "dup", "reorder", "loss", "burst")}
+    paused = int(stats.get("paused", 0))
     return {
-        "datagrams": clean + stats["sent"] + stats["junk"],
-        "invalid": stats["junk"],
-        "duplicate": stats["dup"],
-        "reordered": stats["reorder"],
-        "missed": stats["loss"] + stats["burst"] + stats["paused"] + stats["reorder"],
-        "accepted": clean + stats["sent"] - stats["dup"] - stats["reorder"],
+        "datagrams": clean + g["sent"] + g["junk"],
+        "invalid": g["junk"],
+        "duplicate": g["dup"],
+        "reordered": g["reorder"],
+        "missed": g["loss"] + g["burst"] + paused + g["reorder"],
+        "accepted": clean + g["sent"] - g["dup"] - g["reorder"],
     }
 
 
 # -- the faulty sender ---------------------------------------------------------------------
+
+
+def counted(c: Counts) -> dict[str, int]:
+    """A scrape in the shape of :func:`expected_from_faults`."""
+    return {
+        "datagrams": c.received,
+        "invalid": c.invalid_total,
+        "duplicate": c.dropped.get("duplicate", 0),
+        "reordered": c.dropped.get("reordered", 0),
+        "missed": c.dropped.get("missed", 0),
+        "accepted": c.accepted,
+    }
 
 
 def synth_items(

@@ -9,12 +9,14 @@ each fault is checked deterministically in ``test_label_recovery``.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Iterator
 
 import pytest
 
 from bench.reliability_kit import (
     Collector,
     Expected,
+    counted,
     expected_from_faults,
     health,
     mismatches,
@@ -23,6 +25,10 @@ from bench.reliability_kit import (
     settle,
     synth_items,
 )
+from protocol import Receiver
+from replay.faults import FaultInjector, parse_faults
+from replay.server import ReplayServer
+from replay.sources import ReplayItem, Source
 
 pytestmark = pytest.mark.e2e
 
@@ -49,16 +55,7 @@ async def test_clean_faults_counted_exactly_as_injected(live_service) -> None:
     for kind in ("loss", "dup", "reorder", "burst", "junk", "paused"):
         assert injected[kind] > 0, f"the run injected no {kind}: {dict(injected)}"
     assert mismatches(Expected.from_receiver(log.shadow), counts) == []
-    want = expected_from_faults(injected, log.clean)
-    got = {
-        "datagrams": counts.received,
-        "invalid": counts.invalid_total,
-        "duplicate": counts.dropped.get("duplicate", 0),
-        "reordered": counts.dropped.get("reordered", 0),
-        "missed": counts.dropped.get("missed", 0),
-        "accepted": counts.accepted,
-    }
-    assert got == want
+    assert counted(counts) == expected_from_faults(injected, log.clean)
     assert counts.dropped.get("tracker_error", 0) == 0
     assert doc["status"] == "ok"
     # the one client got every published frame or a counted skip
@@ -138,3 +135,56 @@ async def test_rate_jumps_counted_and_bounded(live_service) -> None:
     tail = [acc[f] for f in acc if f > items[670].frame.frame]
     assert tail
     assert min(tail) >= 0.95
+
+
+class ListSource(Source):
+    """A replay source over a list of items (what ``open_source`` gives, cut to size)."""
+
+    def __init__(self, items: list[ReplayItem], rate: float) -> None:
+        self.items, self.rate = items, rate
+        self.description, self.has_truth = "list", True
+
+    def __iter__(self) -> Iterator[ReplayItem]:
+        return iter(self.items)
+
+
+REORDER_FLUSH_BUG = pytest.mark.xfail(
+    strict=True,
+    reason="BUG replay.faults: a frame still held back for reordering when the stream ends is "
+    "flushed in order but counted in stats['reorder'] (the summary over-reports by one)",
+)
+
+
+@REORDER_FLUSH_BUG
+def test_injector_counts_only_frames_that_were_reordered() -> None:
+    items = synth_items("walk", rate=RATE, seed=9, count=3)
+    injector = FaultInjector(parse_faults("reorder=1"), seed=0)
+    wire = [s.data for i in items for s in injector.plan(i.datagram, i.timestamp)]
+    wire += [s.data for s in injector.flush()]  # frame 3 was held: nothing came after it
+    rx = Receiver()
+    for data in wire:
+        rx.feed(data)
+    assert len(wire) == 3
+    assert rx.stats.reordered == injector.stats["reorder"]
+
+
+@REORDER_FLUSH_BUG
+async def test_replay_server_fault_summary_matches_metrics(live_service) -> None:
+    """The replay server itself (``somtrack replay --faults``) injects; its summary, turned
+    into receiver counts, equals /metrics. A clean head and tail go out directly, so that a
+    lost first or last frame is seen as a gap."""
+    items = synth_items("walk", rate=RATE, seed=9, count=600)
+    async with live_service() as svc:
+        head = await send_with_faults(items[:30], svc.udp_address, None, rate=RATE)
+        async with ReplayServer(
+            ListSource(items[30:570], RATE), svc.udp_address, faults=CLEAN, seed=4,
+            command_port=None,
+        ) as srv:  # fmt: skip
+            await srv.finished()
+            stats = srv.stats
+        tail = await send_with_faults(items[570:], svc.udp_address, None, rate=RATE)
+        counts = await settle(svc.web.url, int(60 + stats["sent"] + stats["junk"]))
+    assert head.sent == tail.sent == 30
+    for kind in ("loss", "dup", "reorder", "junk"):
+        assert stats.get(kind, 0) > 0, f"no {kind} injected: {stats}"
+    assert counted(counts) == expected_from_faults(stats, clean=60)
