@@ -310,7 +310,13 @@ def fuzz_bench(log_dir: Path) -> str:
 
 def bad_clients_main(port: int, seconds: float, crowd: int, result: Any) -> None:
     """Child process: stalled, slow, resetting, malformed and oversized clients plus a crowd
-    of idle connections, for ``seconds``. Puts a summary dict into ``result``."""
+    of idle connections, for ``seconds``. Puts a summary dict into ``result``.
+
+    Runs at nice 10: on a 2-core machine the bad clients' own CPU would otherwise be measured
+    as the service's failure to isolate them; the service still does all the work they ask of
+    it (handshakes, error replies, sends).
+    """
+    os.nice(10)
     asyncio.run(_bad_clients(port, seconds, crowd, result))
 
 
@@ -483,7 +489,8 @@ async def clients_bench(log_dir: Path) -> str:
             ),
             "",
             "End-to-end: UDP send -> the good client's receipt, same clock. 'Unchanged' means "
-            "p99 within 2x or +2 ms of the baseline.",
+            "p99 within 2x or +2 ms of the baseline. The bad clients run in a child process at "
+            "nice 10.",
         ]
     )
 
