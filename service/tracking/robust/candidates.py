@@ -129,19 +129,35 @@ def forbid_unreachable(
     ancestor seen last frame (the head at worst); an occluded foot's gate may have grown to
     the whole body, but it cannot take a shoulder marker.
     """
-    tol = bone_sig * 3.0
+    _forbid_unreachable(cidx, unary, markers, pred, recent, topo.parents, bone_len, bone_sig)
+
+
+@numba.njit(cache=True)
+def _forbid_unreachable(
+    cidx: IntArray,
+    unary: FloatArray,
+    markers: FloatArray,
+    pred: FloatArray,
+    recent: BoolArray,
+    parents: IntArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+) -> None:
     for j in range(1, cidx.shape[0]):
         if recent[j]:
             continue
         k = j
         span = 0.0
         while k != 0 and not (recent[k] and k != j):
-            span += bone_len[k] + tol[k]
-            k = int(topo.parents[k])
-        real = cidx[j] >= 0
-        if not real.any():
-            continue
-        d = np.linalg.norm(markers[cidx[j, real]] - pred[k], axis=1)
-        row = unary[j]
-        sel = np.flatnonzero(real)
-        row[sel[d > span]] = np.inf
+            span += bone_len[k] + 3.0 * bone_sig[k]
+            k = parents[k]
+        for a in range(cidx.shape[1]):
+            i = cidx[j, a]
+            if i < 0:
+                continue
+            d2 = 0.0
+            for c in range(3):
+                e = markers[i, c] - pred[k, c]
+                d2 += e * e
+            if np.sqrt(d2) > span:
+                unary[j, a] = np.inf
