@@ -11,7 +11,7 @@ subjects is resolved the same way, one subject against the other.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -53,6 +53,13 @@ class Problem:
     bone_dir: FloatArray
     dir_weight: float = 0.0
     dangle: float = 0.0
+
+    def with_unary(self, unary: FloatArray) -> Problem:
+        """The same problem with other unary costs (``dataclasses.replace`` without its
+        per-call field introspection: this runs for every branch of the exact solve)."""
+        return Problem(self.cidx, self.cpos, self.csig, unary, self.bone_len, self.bone_sig,
+                       self.pair_len, self.pair_sig, self.axis, self.bone_dir, self.dir_weight,
+                       self.dangle)  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -319,7 +326,7 @@ def _greedy(
         unary = prob.unary.copy()
         if not _keep_best_holders(prob.cidx, prob.unary, slots, unary):
             return slots, cost
-        prob = replace(prob, unary=unary)
+        prob = prob.with_unary(unary)
         slots, cost = _solve(topo, prob, chir_weight, cap)
     slots = _drop_duplicates(prob.cidx, slots)
     return slots, evaluate(topo, prob, slots, chir_weight, cap)
@@ -372,13 +379,13 @@ def _drop_duplicates(cidx: IntArray, slots: IntArray) -> IntArray:
 def _forbid(prob: Problem, joint: int, slot: int) -> Problem:
     unary = prob.unary.copy()
     unary[joint, slot] = np.inf
-    return replace(prob, unary=unary)
+    return prob.with_unary(unary)
 
 
 def forbid_marker(prob: Problem, marker: int) -> Problem:
     """The same problem with ``marker`` unusable by every joint."""
     unary = np.where(prob.cidx == marker, np.inf, prob.unary)
-    return replace(prob, unary=unary)
+    return prob.with_unary(unary)
 
 
 def solve_subjects(
