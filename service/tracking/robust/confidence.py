@@ -1,4 +1,5 @@
-"""Per-joint confidence and status of a tracked subject, one compiled pass.
+"""Per-joint confidence and status of a tracked subject, and which spare markers sit near
+which measured joints: compiled passes.
 
 Measured joints: structural fit (the state-free labeling cost of the bones and torso pairs
 each joint takes part in) x agreement with the state-free solve (0.7 if it labels the joint
@@ -75,3 +76,27 @@ def joint_confidence(
         conf[0] = 0.5
         status[0] = PREDICTED
     return conf, status
+
+
+@numba.njit(cache=True)
+def near_joint_bits(
+    markers: FloatArray, idx: IntArray, positions: FloatArray, measured: BoolArray,
+    bone_len: FloatArray,
+) -> IntArray:  # fmt: skip
+    """Per marker ``idx[k]``: bit j set where measured joint j is closer than its bone length
+    (mm) to it: the tracker's memory of coexisting distractors (``_note_coexisting``)."""
+    out = np.zeros(idx.shape[0], np.int64)
+    for k in range(idx.shape[0]):
+        i = idx[k]
+        b = 0
+        for j in range(positions.shape[0]):
+            if not measured[j]:
+                continue
+            d2 = 0.0
+            for c in range(3):
+                e = markers[i, c] - positions[j, c]
+                d2 += e * e
+            if np.sqrt(d2) < bone_len[j]:
+                b |= 1 << j
+        out[k] = b
+    return out

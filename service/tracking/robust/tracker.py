@@ -40,7 +40,7 @@ from service.tracking.robust.candidates import (
     reserve_continued,
     select_candidates,
 )
-from service.tracking.robust.confidence import joint_confidence
+from service.tracking.robust.confidence import joint_confidence, near_joint_bits
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
 from service.tracking.robust.reid import relabelings
@@ -254,12 +254,10 @@ class RobustTracker:
                 continue
             meas = r.status == int(JointStatus.MEASURED)
             meas[0] = False
-            d = np.linalg.norm(markers[idx][:, None, :] - r.positions[None, :, :], axis=2)
-            near = (d < subj.bones.mean[None, :]) & meas[None, :]
+            bits = near_joint_bits(markers, idx, r.positions, meas, subj.bones.mean).tolist()
             old = subj.coexist
             subj.coexist = {
-                int(ids[i]): old.get(int(ids[i]), 0) | int(np.sum(near[k] * self._bits))
-                for k, i in enumerate(idx.tolist())
+                m: old.get(m, 0) | b for m, b in zip(ids[idx].tolist(), bits, strict=True)
             }
 
     def _clock(self, frame: FrameInput) -> float:
