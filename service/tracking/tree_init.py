@@ -22,7 +22,9 @@ tell left from right. The paper's "additional constraints" (``constraints=True``
   one's first ``side_joints`` markers (default 2: shoulder and elbow, pelvis and knee) must each
   lie further to the subject's left than their twins, along ``R @ head_axes[0]``. Checking the
   second joint too stops legs from crossing below the pelvis (synthetic poses with estimated
-  lengths: 62 % -> 82 % fully correct); checking whole chains rejects real crossed-arm poses;
+  lengths: 62 % -> 82 % fully correct); checking whole chains rejects real crossed-arm poses.
+  The first joint's side is a hard rule; a further joint on the wrong side costs
+  ``side_penalty`` tolerances (with ``relative``), because real legs do cross (CMU 85);
 * widths across chains (``widths``): the paper's 13 measurements include shoulder width and
   pelvic width, which parent-child lengths never use; the combination adds the relative error of
   the l/r shoulder and l/r pelvis marker distances, so a leg cannot take the other side's pelvis
@@ -139,7 +141,9 @@ class TreeInitializer:
         widths: Mapping[tuple[str, str], tuple[float, float]] | None = None,
         cue_weight: float = 1.0,
         shrink_weight: float = 0.5,
+        side_penalty: float = 2.0,
     ) -> None:
+        self.side_penalty = side_penalty
         self.shrink_weight = shrink_weight
         self.widths = widths
         self.cue_weight = cue_weight
@@ -304,15 +308,23 @@ class TreeInitializer:
         best: list[int] = [-1] * len(leaves)
         chosen: list[int] = []
 
-        def side_ok(c: int, k: int) -> bool:
+        soft = math.isfinite(self.side_penalty) and self._relative
+
+        def side_cost(c: int, k: int) -> float:
+            """0 if on its side; inf if the first joint is not (or any, with a hard rule);
+            else ``side_penalty`` per further joint on the wrong side of its twin."""
             name = names[c]
             if name not in partner or partner[name] >= c:
-                return True
+                return 0.0
             d = self.side_joints
             other = leaves[partner[name]].paths[chosen[partner[name]], :d]
             mine = leaves[c].paths[k, :d]
-            gap = (self._lateral[mine] - self._lateral[other]) * self._sides[name]
-            return bool(np.all(gap > 0))
+            wrong = (self._lateral[mine] - self._lateral[other]) * self._sides[name] <= 0
+            if not wrong.any():
+                return 0.0
+            if wrong[0] or not soft:
+                return math.inf
+            return float(self.side_penalty * wrong.sum())
 
         pairs = self._pair_terms(leaves)
         relative = self._relative
@@ -335,9 +347,11 @@ class TreeInitializer:
             for k, leaf_cost in enumerate(leaves[c].costs):
                 if cost + leaf_cost + rest[c + 1] >= best_cost:
                     break  # leaves are sorted: nothing cheaper follows
-                if masks[c][k] & used or not side_ok(c, k):
+                if masks[c][k] & used:
                     continue
-                extra = pair_cost(c, k) if pairs[c] else 0.0
+                extra = side_cost(c, k)
+                if pairs[c] and math.isfinite(extra):
+                    extra += pair_cost(c, k)
                 if cost + leaf_cost + extra + rest[c + 1] >= best_cost:
                     continue
                 chosen.append(k)
@@ -439,7 +453,7 @@ def _cos_at(dist: FloatArray, outer: IntArray, middle: IntArray) -> FloatArray:
     c = dist[outer]  # (F, n) outer-candidate
     with np.errstate(divide="ignore", invalid="ignore"):
         cos = (a * a + b * b - c * c) / (2.0 * a * b)
-    return np.nan_to_num(cos, nan=1.0)
+    return np.clip(np.nan_to_num(cos, nan=1.0), -1.0, 1.0)  # straight limbs round below -1
 
 
 def _bits(path: IntArray) -> int:

@@ -214,3 +214,45 @@ def test_relative_costs_and_shortfall(paper19: Skeleton) -> None:
     tol = lengths.tolerance_by_child[paper19.index("l_foot")]
     assert costs["long"] == pytest.approx(6.0 / tol)
     assert costs["short"] == pytest.approx(0.5 * 6.0 / tol)
+
+
+def test_crossed_legs_cost_but_are_allowed(paper19: Skeleton) -> None:
+    """Left knee swung across to the right of the right knee (lengths kept): the soft side
+    rule labels it; the hard rule (``side_penalty=inf``) cannot."""
+    from service.tracking.skeleton import head_frame
+
+    pose = make_pose(paper19, heading=1.1, origin=(200.0, 100.0, 0.0))
+    labels = pose.labels()
+    right_axis, fwd, _ = head_frame(pose.head_rotation, paper19)
+    markers = pose.markers.copy()
+    pelvis = markers[labels[paper19.index("l_pelvis")]]
+    r_knee = markers[labels[paper19.index("r_knee")]]
+    leg = [labels[paper19.index(f"l_{j}")] for j in ("knee", "ankle", "foot")]
+    for angle in np.linspace(0.0, -1.0, 101):  # swing the leg to the right, about forward
+        c, s = np.cos(angle), np.sin(angle)
+        k = fwd / np.linalg.norm(fwd)
+        rel = markers[leg] - pelvis
+        turned = rel * c + np.cross(k, rel) * s + np.outer(rel @ k, k) * (1 - c)
+        if (pelvis + turned[0] - r_knee) @ right_axis > 30.0:
+            break
+    else:
+        raise AssertionError("could not cross the legs")
+    markers[leg] = pelvis + turned
+    args = (markers, pose.head_position, pose.head_rotation)
+    lengths = lengths_from_positions(paper19, pose.joints)
+    soft = TreeInitializer(paper19, lengths).fit(*args)
+    assert soft.marker_index_.tolist() == labels.tolist()
+    assert soft.combination_cost_ == pytest.approx(2.0, abs=0.01)  # one joint on the wrong side
+    hard = TreeInitializer(paper19, lengths, side_penalty=float("inf")).fit(*args)
+    assert hard.marker_index_.tolist() != labels.tolist()
+
+
+def test_straight_limbs_pass_the_joint_limits(paper19: Skeleton) -> None:
+    """A noise-free T-pose (every elbow and knee at exactly 180 degrees) is labeled."""
+    for heading in np.linspace(-3.0, 3.0, 7):
+        pose = make_pose(paper19, heading=float(heading))
+        lengths = lengths_from_positions(paper19, pose.joints)
+        tree = TreeInitializer(paper19, lengths).fit(
+            pose.markers, pose.head_position, pose.head_rotation
+        )
+        assert tree.marker_index_.tolist() == pose.labels().tolist()
