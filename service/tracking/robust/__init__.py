@@ -12,6 +12,7 @@ Modules, bottom up:
 - :mod:`.torso`      the torso loop (shoulders, pelvis markers) with a chirality term
 - :mod:`.solver`     one subject's exact labeling; markers partitioned among several subjects
 - :mod:`.init`       the state-free solve (self-initialization and re-identification)
+- :mod:`.confidence` per-joint confidence and status; spare markers near measured joints
 - :mod:`.reid`       which corrections of the tracked labeling the state-free solve proposes
 - :mod:`.tracker`    the state machine that ties it together
 """

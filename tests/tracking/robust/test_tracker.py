@@ -93,3 +93,30 @@ def test_reset_forgets_and_occluded_joints_are_predicted_with_bone_lengths() -> 
         assert d == pytest.approx(bones[j], rel=0.15)
     tracker.reset()
     assert tracker.update(items[0].inputs).subjects[0].state == SubjectState.INITIALIZING
+
+
+def _accuracy(tracker: RobustTracker, items: list) -> list[float]:
+    out = []
+    for it in items:
+        res = tracker.update(it.inputs)
+        ids = it.inputs.marker_ids
+        given = {int(ids[m]): S19.joints[j] for s in res.subjects
+                 for j, m in enumerate(s.marker_index.tolist()) if m >= 0}  # fmt: skip
+        truth = it.truth.labels
+        out.append(sum(given.get(m) == j for m, j in truth.items()) / max(len(truth), 1))
+    return out
+
+
+@pytest.mark.parametrize("gap", ["every-7th-lost", "pause-1s"])
+@pytest.mark.parametrize("nominal", [True, False])
+def test_lost_frames_and_a_pause_widen_the_prediction_step(gap: str, nominal: bool) -> None:
+    """Frames missing from the stream must not break tracking: the step between frames comes
+    from the timestamps, not from the nominal rate (before: 0.89 with every 7th frame lost,
+    0 % for 30 frames after a 1 s pause)."""
+    items, rate = source_items("synth:walk", rate=120.0, seconds=5.0, seed=3)
+    if gap == "pause-1s":
+        kept = [it for k, it in enumerate(items) if not 240 <= k < 360]
+    else:
+        kept = [it for k, it in enumerate(items) if k < 60 or k % 7]
+    acc = _accuracy(RobustTracker(S19, rate_hz=rate if nominal else None), kept)
+    assert min(acc[10:]) >= 0.95, [round(a, 2) for a in acc if a < 0.95][:10]
