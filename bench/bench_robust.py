@@ -190,10 +190,13 @@ class Score:
     mean_ms: float
     reinits: int
     errors: int = 0  # frames where update() caught an exception (must be 0)
+    cpu_ms: float = 0.0  # mean CPU time of this thread per frame (less sensitive to load)
 
     @property
     def headroom(self) -> float:
-        return 1.0 / (self.mean_ms * 1e-3 * 300.0) if self.mean_ms > 0 else float("inf")
+        """Frames/s on one core over 300 Hz, from the mean CPU time per frame."""
+        ms = self.cpu_ms or self.mean_ms
+        return 1.0 / (ms * 1e-3 * 300.0) if ms > 0 else float("inf")
 
 
 def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: float) -> Score:
@@ -213,10 +216,13 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
     reinits = 0
     errors = 0
     frames = 0
+    cpu: list[float] = []
     for f, it in enumerate(items):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         res = tracker.update(it.inputs)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         frames += 1
         reinits += res.reinitializations
         errors += "error" in res.info
@@ -264,6 +270,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
         p50_ms=float(np.percentile(t, 50)) if t.size else 0.0,
         p99_ms=float(np.percentile(t, 99)) if t.size else 0.0,
         mean_ms=float(t.mean()) if t.size else 0.0,
+        cpu_ms=float(np.mean(cpu) * 1e3) if cpu else 0.0,
         reinits=reinits,
         errors=errors,
     )
@@ -319,13 +326,15 @@ def main() -> None:
     print("## Robust labeler vs paper baseline (cold start, random heading)\n")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"Per-frame times are wall-clock on a shared machine (1-min load average at start "
-        f"{load:.1f} on {os.cpu_count()} cores): read them as upper bounds.\n"
+        f"p50 / p99 are wall-clock on a shared machine (1-min load average at start "
+        f"{load:.1f} on {os.cpu_count()} cores): read them as upper bounds. CPU ms is the mean "
+        f"thread CPU time per frame; headroom = 1 / (CPU ms x 300 Hz).\n"
     )
     print(
         "| source | condition | Hz | frames | correct % robust / paper | ghosts labeled % | "
         "first correct s | longest wrong (frames) | conf>=0.9 wrong % | reinit | "
-        "ms/frame p50 / p99 robust | ms p50 paper | headroom @300 Hz robust / paper |"
+        "ms/frame p50 / p99 robust | CPU ms/frame robust / paper | "
+        "headroom @300 Hz (CPU) robust / paper |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     errors = 0
@@ -338,7 +347,7 @@ def main() -> None:
             f"| {_fmt(rb.first_correct_s)} / {_fmt(pp.first_correct_s)} "
             f"| {rb.longest_wrong} / {pp.longest_wrong} "
             f"| {_fmt(rb.confident_wrong, True)} / {_fmt(pp.confident_wrong, True)} | {rb.reinits} "
-            f"| {rb.p50_ms:.3f} / {rb.p99_ms:.3f} | {pp.p50_ms:.3f} "
+            f"| {rb.p50_ms:.3f} / {rb.p99_ms:.3f} | {rb.cpu_ms:.3f} / {pp.cpu_ms:.3f} "
             f"| {rb.headroom:.0f}x / {pp.headroom:.0f}x |",
             flush=True,
         )
