@@ -49,8 +49,8 @@ def joint_confidence(
     t: float,
     long_gap_s: float,
     coasting: bool,
-) -> tuple[FloatArray, IntArray]:
-    """(J,) confidence in [0, 1] and (J,) status (0 measured, 1 predicted)."""
+) -> tuple[FloatArray, IntArray, float]:
+    """(J,) confidence in [0, 1], (J,) status (0 measured, 1 predicted) and their mean."""
     nj = parents.shape[0]
     s = np.empty(nj)
     for j in range(nj):
@@ -75,7 +75,7 @@ def joint_confidence(
     if coasting:
         conf[0] = 0.5
         status[0] = PREDICTED
-    return conf, status
+    return conf, status, float(np.mean(conf))
 
 
 @numba.njit(cache=True)
@@ -99,4 +99,44 @@ def near_joint_bits(
             if np.sqrt(d2) < bone_len[j]:
                 b |= 1 << j
         out[k] = b
+    return out
+
+
+@numba.njit(cache=True)
+def within_reach(
+    markers: FloatArray, available: BoolArray, head: FloatArray, paths: FloatArray,
+    bone_len: FloatArray, bone_sig: FloatArray,
+) -> BoolArray:  # fmt: skip
+    """(n,) available markers no farther from the head than the longest chain of bones
+    (each at its length + 3 sigma) reaches: the markers this subject's state-free solve sees."""
+    nj = bone_len.shape[0]
+    span = 0.0
+    for j in range(nj):
+        r = 0.0
+        for k in range(nj):
+            r += paths[j, k] * (bone_len[k] + 3.0 * bone_sig[k])
+        span = max(span, r)
+    out = np.zeros(markers.shape[0], np.bool_)
+    for i in range(markers.shape[0]):
+        if not available[i]:
+            continue
+        d2 = 0.0
+        for c in range(3):
+            e = markers[i, c] - head[c]
+            d2 += e * e
+        out[i] = d2 <= span * span
+    return out
+
+
+@numba.njit(cache=True)
+def valid_rows(markers: FloatArray) -> BoolArray:
+    """(n,) rows of ``markers`` (n, 3) that are finite and within 1e7 mm."""
+    out = np.empty(markers.shape[0], np.bool_)
+    for i in range(markers.shape[0]):
+        ok = True
+        for c in range(3):
+            x = markers[i, c]
+            if not (np.isfinite(x) and abs(x) < 1e7):
+                ok = False
+        out[i] = ok
     return out

@@ -40,7 +40,12 @@ from service.tracking.robust.candidates import (
     reserve_continued,
     select_candidates,
 )
-from service.tracking.robust.confidence import joint_confidence, near_joint_bits
+from service.tracking.robust.confidence import (
+    joint_confidence,
+    near_joint_bits,
+    valid_rows,
+    within_reach,
+)
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel, keep_bones
 from service.tracking.robust.reid import relabelings
@@ -163,7 +168,7 @@ class RobustTracker:
         ids = np.asarray(frame.marker_ids, dtype=np.int64).reshape(-1)
         if ids.shape[0] != markers.shape[0]:
             ids = np.arange(markers.shape[0], dtype=np.int64)
-        valid = np.all(np.isfinite(markers), axis=1) & (np.abs(markers) < 1e7).all(axis=1)
+        valid = valid_rows(markers)
         markers = np.where(valid[:, None], markers, 0.0)
         prev_t = self._t_prev
         t = self._clock(frame)
@@ -453,8 +458,8 @@ class RobustTracker:
         reinit = 0
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
-        span = float(np.max(self.topo.paths @ (subj.bones.mean + 3.0 * subj.bones.sigma(p))))
-        near = available & (np.sum((markers - head_pos) ** 2, axis=1) <= span * span)
+        near = within_reach(markers, available, head_pos, self.topo.paths, subj.bones.mean,
+                            subj.bones.sigma(p))  # fmt: skip
         fprob = self._free_problem(subj, markers, near, head_pos, head_rot)
         fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
         fidx = assigned_markers(fprob, fslots)
@@ -502,7 +507,7 @@ class RobustTracker:
             subj.last_seen_any = t
         # Confidence: structural fit, agreement with the state-free solve, track age.
         tp = self.topo
-        conf, status = joint_confidence(
+        conf, status, conf_mean = joint_confidence(
             tp.parents, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right, subj.motion.pos,
             seen, sig, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
             subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap, agree, subj.streak,
@@ -513,7 +518,7 @@ class RobustTracker:
         res = SubjectResult(
             body_id=subj.body_id,
             state=SubjectState.TRACKING,
-            confidence=float(np.mean(conf)),
+            confidence=conf_mean,
             positions=subj.motion.pos.copy(),
             marker_index=midx_out.astype(np.int64),
             status=status,
