@@ -294,11 +294,13 @@ class RobustTracker:
         bids = np.asarray(frame.body_ids, dtype=np.int64).reshape(-1)
         bpos = np.asarray(frame.body_positions, dtype=np.float64).reshape(-1, 3)
         brot = np.asarray(frame.body_rotations, dtype=np.float64).reshape(-1, 3, 3)
-        for k in range(min(bids.shape[0], bpos.shape[0], brot.shape[0])):
-            b = int(bids[k])
+        n = min(bids.shape[0], bpos.shape[0], brot.shape[0])
+        ok = np.isfinite(bpos[:n]).all(axis=1) & np.isfinite(brot[:n]).all(axis=(1, 2))
+        finite: list[bool] = np.asarray(ok).tolist()
+        for k, b in enumerate(bids[:n].tolist()):
             if self.head_ids is not None and b not in self.head_ids:
                 continue
-            if not (np.all(np.isfinite(bpos[k])) and np.all(np.isfinite(brot[k]))):
+            if not finite[k]:
                 continue
             if any(b == o for o, _, _ in out):
                 continue
