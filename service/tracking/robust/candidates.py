@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.prediction import keep_bones
 from service.tracking.robust.topology import Topology
 
 FloatArray = NDArray[np.float64]
@@ -161,3 +162,71 @@ def _forbid_unreachable(
                 d2 += e * e
             if np.sqrt(d2) > span:
                 unary[j, a] = np.inf
+
+
+@numba.njit(cache=True)
+def tracking_candidates(
+    markers: FloatArray,
+    marker_ids: IntArray,
+    available: BoolArray,
+    pred: FloatArray,
+    sigma: FloatArray,
+    base: FloatArray,
+    seen_t: FloatArray,
+    t_prev: float,
+    last_ids: IntArray,
+    parents: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    growth_cap: float,
+    gate_sigmas: float,
+    gate_extra: float,
+    miss_cost: float,
+    unary_cap: float,
+    id_bonus: float,
+    kmax: int,
+    reserve_limit: float,
+    keep_iterations: int,
+    head_pos: FloatArray,
+    head_sig: float,
+    noise_mm: float,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, BoolArray]:
+    """A tracked subject's whole candidate set in one pass (``pred`` is updated in place).
+
+    Joints not seen in the last frame processed (``seen_t < t_prev``) are put back on their
+    bone lengths; gates are ``gate_sigmas`` sigma + ``gate_extra`` mm; the unary of a joint whose
+    sigma has grown while unseen adds ``log(sigma / base)`` (at most ``growth_cap``); then
+    :func:`select_candidates`, :func:`reserve_continued` (markers continuing a joint's id with
+    unary <= ``reserve_limit``), the reach gate, and row 0 = the head body (std ``head_sig``).
+    Returns cidx, cpos, csig, unary (J, K1) and ``recent`` (J,) seen in the last frame.
+    """
+    nj = parents.shape[0]
+    grown = np.empty(nj)
+    recent = np.empty(nj, np.bool_)
+    gate = np.empty(nj)
+    miss = np.full(nj, miss_cost)
+    for j in range(nj):
+        grown[j] = min(np.log(max(sigma[j] / base[j], 1.0)), growth_cap)
+        recent[j] = seen_t[j] >= t_prev - 1e-9
+        gate[j] = gate_sigmas * sigma[j] + gate_extra
+    recent[0] = True
+    keep_bones(pred, recent, parents, child_start, child_list, bone_len, keep_iterations)
+    cidx, cpos, csig, unary = select_candidates(
+        markers, marker_ids, available, pred, sigma, gate, last_ids, miss, grown, unary_cap,
+        id_bonus, kmax,
+    )  # fmt: skip
+    reserve_continued(cidx, unary, marker_ids, last_ids, reserve_limit)
+    _forbid_unreachable(cidx, unary, markers, pred, recent, parents, bone_len, bone_sig)
+    k1 = cidx.shape[1]
+    for a in range(k1):
+        cidx[0, a] = -1
+        unary[0, a] = np.inf
+    cpos[0, 0, :] = head_pos
+    csig[0, 0] = head_sig
+    unary[0, 0] = 0.0
+    for j in range(1, nj):
+        for a in range(1, k1):
+            csig[j, a] = noise_mm
+    return cidx, cpos, csig, unary, recent

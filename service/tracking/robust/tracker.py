@@ -35,11 +35,7 @@ from service.tracking.robust.bones import (
     prior_sigma,
     reference_lengths,
 )
-from service.tracking.robust.candidates import (
-    forbid_unreachable,
-    reserve_continued,
-    select_candidates,
-)
+from service.tracking.robust.candidates import tracking_candidates
 from service.tracking.robust.confidence import (
     joint_confidence,
     near_joint_bits,
@@ -397,20 +393,17 @@ class RobustTracker:
         bl, bs = subj.bones.mean, subj.bones.sigma(p)
         rch = self.topo.paths @ bl
         pred, sig, base = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
-        grown = np.minimum(np.log(np.maximum(sig / base, 1.0)), p.growth_cap)
-        recent = subj.motion.seen_t >= subj.motion.t - 1e-9  # seen in the last frame processed
-        recent[0] = True
-        keep_bones(pred, recent, self.topo.parents, self.topo.child_start,
-                   self.topo.child_list, bl, KEEP_BONES_ITERATIONS)  # fmt: skip
-        gate = p.gate_sigmas * sig + p.gate_extra(dt)
-        miss = np.full(self.topo.n_joints, p.miss_cost)
-        cidx, cpos, csig, unary = select_candidates(
-            markers, ids, available, pred, sig, gate, subj.motion.last_id, miss, grown,
-            p.unary_cap, p.id_bonus, p.kmax_track,
+        # One pass: joints unseen last frame back on their bones, gates, unary costs, id
+        # reservation (a marker continuing a joint's id within 2 sigma of its prediction is that
+        # joint's), the reach gate and the head row.
+        head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.last_present, 0.0)
+        tp = self.topo
+        cidx, cpos, csig, unary, recent = tracking_candidates(
+            markers, ids, available, pred, sig, base, subj.motion.seen_t, subj.motion.t,
+            subj.motion.last_id, tp.parents, tp.child_start, tp.child_list, bl, bs,
+            p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost, p.unary_cap, p.id_bonus,
+            p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS, head_pos, head_sig, p.noise_mm,
         )  # fmt: skip
-        # A marker continuing a joint's id within 2 sigma of its prediction is that joint's.
-        reserve_continued(cidx, unary, ids, subj.motion.last_id, 2.0 - p.id_bonus)
-        forbid_unreachable(cidx, unary, markers, pred, recent, self.topo, bl, subj.bones.sigma(p))
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         occluded = np.isfinite(subj.motion.seen_t) & ~recent
@@ -423,9 +416,6 @@ class RobustTracker:
                 & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
             )
             unary[bad] = np.inf
-        head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.last_present, 0.0)
-        _set_head(cidx, cpos, csig, unary, head_pos, head_sig)
-        csig[1:, 1:] = p.noise_mm
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
@@ -668,17 +658,6 @@ class RobustTracker:
             status=np.full(nj, int(JointStatus.PREDICTED if known else JointStatus.MISSING)),
             joint_confidence=np.zeros(nj),
         )
-
-
-def _set_head(
-    cidx: IntArray, cpos: FloatArray, csig: FloatArray, unary: FloatArray, head: FloatArray,
-    noise: float,
-) -> None:  # fmt: skip
-    cidx[0, :] = -1
-    cpos[0, 0] = head
-    csig[0, 0] = noise
-    unary[0, :] = np.inf
-    unary[0, 0] = 0.0
 
 
 def _shaped(frame: Any) -> bool:
