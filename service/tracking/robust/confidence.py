@@ -140,3 +140,47 @@ def valid_rows(markers: FloatArray) -> BoolArray:
                 ok = False
         out[i] = ok
     return out
+
+
+@numba.njit(cache=True)
+def total_labeling_cost(
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    midx: IntArray,
+    markers: FloatArray,
+    pred: FloatArray,
+    sig: FloatArray,
+    head_pos: FloatArray,
+    noise_mm: float,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    cap: float,
+) -> float:
+    """The state-free structural cost of labeling ``midx`` (J,) (marker index, -1 unseen):
+    seen joints at their markers (std ``noise_mm``), unseen ones at ``pred`` (std ``sig``),
+    the head at ``head_pos``; the sum of :func:`labeling_cost`."""
+    nj = parents.shape[0]
+    seen = np.empty(nj, np.bool_)
+    pos = np.empty((nj, 3))
+    s = np.empty(nj)
+    for j in range(nj):
+        seen[j] = midx[j] >= 0 or j == 0
+        if j == 0:
+            pos[j, :] = head_pos
+        elif midx[j] >= 0:
+            pos[j, :] = markers[midx[j]]
+        else:
+            pos[j, :] = pred[j]
+        s[j] = noise_mm if seen[j] else sig[j]
+    c = labeling_cost(
+        parents, pair_a, pair_b, chir_left, chir_right, pos, s, seen, bone_len, bone_sig,
+        pair_len, pair_sig, axis, chir_weight, cap,
+    )  # fmt: skip
+    return float(np.sum(c))

@@ -39,6 +39,7 @@ from service.tracking.robust.candidates import tracking_candidates
 from service.tracking.robust.confidence import (
     joint_confidence,
     near_joint_bits,
+    total_labeling_cost,
     valid_rows,
     within_reach,
 )
@@ -49,7 +50,6 @@ from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
     assigned_markers,
-    labeling_cost,
     solve_exclusive,
     solve_subjects,
 )
@@ -420,18 +420,6 @@ class RobustTracker:
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
 
-    def _structure(
-        self, subj: _Subject, pos: FloatArray, sig: FloatArray, seen: BoolArray, axis: FloatArray
-    ) -> FloatArray:
-        p = self.params
-        t = self.topo
-        out: FloatArray = labeling_cost(
-            t.parents, t.pair_a, t.pair_b, t.chir_left, t.chir_right, pos, sig, seen,
-            subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean, subj.pairs.sigma(p), axis,
-            p.chirality_cost, p.pair_cap,
-        )  # fmt: skip
-        return out
-
     def _finish_tracking(
         self,
         subj: _Subject,
@@ -528,12 +516,13 @@ class RobustTracker:
         head_pos: FloatArray,
         axis: FloatArray,
     ) -> float:
-        seen = midx >= 0
-        seen[0] = True
-        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
-        pos[0] = head_pos
-        s = np.where(seen, self.params.noise_mm, sig)
-        return float(np.sum(self._structure(subj, pos, s, seen, axis)))
+        p, t = self.params, self.topo
+        cost: float = total_labeling_cost(
+            t.parents, t.pair_a, t.pair_b, t.chir_left, t.chir_right, midx, markers, pred, sig,
+            head_pos, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
+            subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap,
+        )  # fmt: skip
+        return cost
 
     def _learn(
         self,
