@@ -8,6 +8,7 @@ tracker adopts a group once it fits the skeleton clearly better for a few frames
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -24,6 +25,8 @@ def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
     one group, judged on its own; a group that would push out a marker that does not move is
     dropped.
     """
+    if not _any_move(tracked, free_):
+        return []
     t = tracked.copy()
     t[0] = -1
     f = free_.copy()
@@ -64,3 +67,16 @@ def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
         if ok:
             out.append(hyb)
     return out
+
+
+@numba.njit(cache=True)
+def _any_move(tracked: IntArray, free_: IntArray) -> bool:
+    """Whether some marker (not the head's slot) is on different joints in the two labelings."""
+    for j in range(1, tracked.shape[0]):
+        m = tracked[j]
+        if m < 0:
+            continue
+        for k in range(1, free_.shape[0]):
+            if free_[k] == m and k != j:
+                return True
+    return False

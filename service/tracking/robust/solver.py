@@ -283,15 +283,23 @@ def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
     return out
 
 
-def _first_duplicate(markers: IntArray) -> tuple[int, int] | None:
-    seen: dict[int, int] = {}
-    for j, m in enumerate(markers.tolist()):
+@numba.njit(cache=True)
+def _duplicate_pair(cidx: IntArray, slots: IntArray) -> tuple[int, int]:
+    """The first two joints (j < k) whose slots hold the same marker, else (-1, -1)."""
+    nj = slots.shape[0]
+    for k in range(nj):
+        m = cidx[k, slots[k]]
         if m < 0:
             continue
-        if m in seen:
-            return seen[m], j
-        seen[m] = j
-    return None
+        for j in range(k):
+            if cidx[j, slots[j]] == m:
+                return j, k
+    return -1, -1
+
+
+def _first_duplicate(prob: Problem, slots: IntArray) -> tuple[int, int] | None:
+    j, k = _duplicate_pair(prob.cidx, slots)
+    return None if j < 0 else (int(j), int(k))
 
 
 def solve_exclusive(
@@ -304,7 +312,7 @@ def solve_exclusive(
     then the remaining duplicates are dropped to "not seen").
     """
     slots, cost = _solve(topo, prob, chir_weight, cap)
-    dup = _first_duplicate(assigned_markers(prob, slots))
+    dup = _first_duplicate(prob, slots)
     if dup is None:
         return slots, cost
     if depth == 0:
