@@ -244,7 +244,8 @@ def test_a_message_that_cannot_be_encoded_is_dropped_without_resetting_the_track
     class NanTracker(FakeTracker):
         def update(self, frame):
             result = super().update(frame)
-            result.subjects[0].confidence = float("nan")  # JSON has no NaN
+            # a marker index past the frame's markers: the message cannot be built
+            result.subjects[0].marker_index[1] = 10**6
             return result
 
     tracker = NanTracker(skeleton)
