@@ -53,9 +53,9 @@ from bench.reliability_kit import (
 
 QUICK = bool(os.environ.get("SOMTRACK_BENCH_QUICK"))
 NOMINAL_HZ = 300.0
-CLEAN = "loss=0.02,dup=0.02,reorder=0.02,burst=0.002:30,junk=0.02,pause=10:0.15"
+CLEAN = "loss=0.02,dup=0.02,reorder=0.02,burst=0.002:30,junk=0.02,pause=10:0.15,ratejump=7:3"
 DIRTY = "truncate=0.02,corrupt=0.02,junk=0.02,loss=0.01,jitter_ms=2"
-KINDS = ("loss", "burst", "paused", "dup", "reorder", "truncate", "corrupt", "junk")
+KINDS = ("loss", "burst", "paused", "divided", "dup", "reorder", "truncate", "corrupt", "junk")
 
 
 def _scale(full: float, quick: float) -> float:

@@ -198,13 +198,13 @@ def mismatches(exp: Expected, got: Counts, *, foreign: int = 0) -> list[str]:
 
 def expected_from_faults(stats: Mapping[str, float], clean: int = 0) -> dict[str, int]:
     """What the injector's summary implies for a receiver, for the *clean* kinds only (loss,
-    burst, pause, dup, reorder, junk; no truncate/corrupt), a clean start and a clean end:
-    a lost, withheld or reordered frame is counted missed when the gap is seen; a reordered one
-    then arrives late (``reordered``); every junk datagram is invalid. ``clean``: frames sent
-    outside the injector (a clean head and tail). ``stats``: ``FaultInjector.stats`` or
-    ``ReplayServer.stats``."""
+    burst, pause, ratejump, dup, reorder, junk; no truncate/corrupt), a clean start and a clean
+    end: a lost, withheld, divided-out or reordered frame is counted missed when the gap is
+    seen; a reordered one then arrives late (``reordered``); every junk datagram is invalid.
+    ``clean``: frames sent outside the injector (a clean head and tail). ``stats``:
+    ``FaultInjector.stats`` or ``ReplayServer.stats``."""
     g = {k: int(stats.get(k, 0)) for k in ("sent", "junk", "dup", "reorder", "loss", "burst")}
-    paused = int(stats.get("paused", 0))
+    paused = int(stats.get("paused", 0)) + int(stats.get("divided", 0))
     return {
         "datagrams": clean + g["sent"] + g["junk"],
         "invalid": g["junk"],

@@ -32,7 +32,7 @@ from replay.sources import ReplayItem, Source
 
 pytestmark = pytest.mark.e2e
 
-CLEAN = "loss=0.03,dup=0.03,reorder=0.03,burst=0.01:6,junk=0.05,pause=2.4:0.15"
+CLEAN = "loss=0.03,dup=0.03,reorder=0.03,burst=0.01:6,junk=0.05,pause=2.4:0.15,ratejump=1.5:3"
 DIRTY = "truncate=0.03,corrupt=0.03,junk=0.03,loss=0.01"
 RATE = 120.0
 
@@ -52,7 +52,7 @@ async def _run(live_service, faults: str, seed: int, n: int = 600):
 async def test_clean_faults_counted_exactly_as_injected(live_service) -> None:
     _, log, counts, client, doc = await _run(live_service, CLEAN, seed=3)
     injected = log.stats
-    for kind in ("loss", "dup", "reorder", "burst", "junk", "paused"):
+    for kind in ("loss", "dup", "reorder", "burst", "junk", "paused", "divided"):
         assert injected[kind] > 0, f"the run injected no {kind}: {dict(injected)}"
     assert mismatches(Expected.from_receiver(log.shadow), counts) == []
     assert counted(counts) == expected_from_faults(injected, log.clean)
@@ -168,7 +168,6 @@ def test_injector_counts_only_frames_that_were_reordered() -> None:
     assert rx.stats.reordered == injector.stats["reorder"]
 
 
-@REORDER_FLUSH_BUG
 async def test_replay_server_fault_summary_matches_metrics(live_service) -> None:
     """The replay server itself (``somtrack replay --faults``) injects; its summary, turned
     into receiver counts, equals /metrics. A clean head and tail go out directly, so that a
