@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol import (
+    Frame,
     ProtocolError,
     Receiver,
     format_frame,
@@ -128,10 +129,10 @@ class Outcome:
         self.failures += other.failures
 
 
-def check(data: bytes, rx: Receiver, out: Outcome) -> object | None:
+def check(data: bytes, rx: Receiver, out: Outcome) -> Frame | None:
     """Run one input through the contract; returns the strict frame (or None)."""
     out.inputs += 1
-    frame = None
+    frame: Frame | None = None
     try:
         frame = parse_datagram(data)
     except ProtocolError as exc:
@@ -156,7 +157,7 @@ def check(data: bytes, rx: Receiver, out: Outcome) -> object | None:
     if frame is not None:
         out.accepted += 1
         try:
-            parse_datagram(format_frame(frame))  # type: ignore[arg-type]
+            parse_datagram(format_frame(frame))
         except Exception:
             out.failures.append(("format_roundtrip", data, traceback.format_exc()))
     return frame
@@ -179,7 +180,7 @@ def run_worker(args: tuple[int, int, int]) -> Outcome:
         frame = check(data, rx, out)
         if tracker is not None and frame is not None and out.accepted % tracker_every == 0:
             try:
-                tracker.update(frame_to_input(frame))  # type: ignore[arg-type]
+                tracker.update(frame_to_input(frame))
                 out.tracked += 1
             except Exception:
                 out.failures.append(("tracker_crash", data, traceback.format_exc()))
