@@ -100,7 +100,7 @@ async def faults_bench(log_dir: Path) -> str:
             diff = mismatches(exp, counts)
             inj = streamer.injector.stats if streamer.injector else {}
             injected = ", ".join(f"{k} {inj[k]}" for k in KINDS if inj.get(k))
-            want = expected_from_faults(inj) if name == "clean kinds" else None  # type: ignore[arg-type]
+            want = expected_from_faults(inj) if name == "clean kinds" else None
             uncounted = counts.received - (
                 counts.invalid_total
                 + counts.dropped.get("duplicate", 0)
