@@ -501,7 +501,7 @@ def _read_3d(rest: str, out: Fields) -> None:
         positions = zip(
             map(float, toks[6::9]), map(float, toks[7::9]), map(float, toks[8::9]), strict=True
         )
-        out["markers"] = new_markers(list(map(int, toks[2::9])), map(float, toks[3::9]), positions)
+        out["markers"] = new_markers(list(map(_u32, toks[2::9])), map(float, toks[3::9]), positions)
         return
     _read_3d_blocks(rest, out)
 
@@ -513,7 +513,7 @@ def _read_3d_blocks(rest: str, out: Fields) -> None:
     markers = []
     for k in range(0, 2 * n, 2):
         idq = _values(blocks[k], 2, "id/quality")
-        markers.append(Marker(int(idq[0]), float(idq[1]), _vec3(blocks[k + 1])))
+        markers.append(Marker(_u32(idq[0]), float(idq[1]), _vec3(blocks[k + 1])))
     out["markers"] = tuple(markers)
 
 

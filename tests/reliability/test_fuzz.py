@@ -96,12 +96,9 @@ async def test_live_service_counts_every_rejected_datagram_once(live_service) ->
 HUGE_ID = b"fr 7\r\n3d 2 [99999999999999999999 1.000][1.0 2.0 3.0] [3 1.000][4.0 5.0 6.0]\r\n"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG protocol parser: a 3d marker id beyond 64 bits (found by the campaign) is "
-    "accepted; frame_to_input then raises OverflowError and the service drops the frame",
-)
 def test_out_of_range_marker_id_is_a_protocol_error() -> None:
+    """Found by the campaign: an id beyond 64 bits used to pass the parser and then fail the
+    tracker step (``frame_to_input``: OverflowError)."""
     from protocol import ProtocolError, parse_datagram
 
     with pytest.raises(ProtocolError):
@@ -109,11 +106,6 @@ def test_out_of_range_marker_id_is_a_protocol_error() -> None:
 
 
 @pytest.mark.e2e
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: a 3d marker id beyond 64 bits makes the tracker step fail "
-    "(frames_dropped{tracker_error}) instead of one bad line being skipped",
-)
 async def test_out_of_range_marker_id_skips_the_line_not_the_frame(live_service) -> None:
     async with live_service() as svc:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
