@@ -43,6 +43,9 @@ __all__ = [
 ]
 
 _MOD = 1 << 32
+#: Distinct unknown line keywords counted by name; any further ones count as ``"other"``, so a
+#: source that sends odd lines cannot grow the stats (and the service's memory) without bound.
+MAX_UNKNOWN_KINDS = 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,7 +123,8 @@ Event = (
 @dataclass(slots=True)
 class ReceiverStats:
     """Running counters; ``rejected`` by reason, ``lines_invalid`` and ``unknown_lines`` by
-    line type."""
+    line type (``unknown_lines``: the first :data:`MAX_UNKNOWN_KINDS` keywords by name, the
+    rest as ``"other"``)."""
 
     datagrams: int = 0
     frames: int = 0
@@ -173,8 +177,10 @@ class Receiver:
         for issue in result.issues:
             self.stats.lines_invalid[issue.kind] += 1
             events.append(LineRejected(issue, frame.frame))
+        unknown = self.stats.unknown_lines
         for line in frame.unknown_lines:
-            self.stats.unknown_lines[line.keyword] += 1
+            known = line.keyword in unknown or len(unknown) < MAX_UNKNOWN_KINDS
+            unknown[line.keyword if known else "other"] += 1
         sequence, deliver = self._sequence(frame)
         events.extend(sequence)
         if deliver:

@@ -63,12 +63,9 @@ async def test_ten_times_rate_and_markers_latest_wins(live_service) -> None:
     assert growth < 20 << 20, f"RSS grew {growth / 1e6:.1f} MB during the overload"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG protocol.Receiver: stats.unknown_lines keeps one counter per distinct unknown "
-    "keyword forever, so a source sending odd lines grows the service's memory without bound",
-)
 async def test_unknown_line_keywords_do_not_grow_memory(live_service) -> None:
+    """5000 datagrams, each with an unknown line of its own keyword: the receiver's per-keyword
+    counters stay bounded (they used to keep one entry per keyword forever)."""
     async with live_service() as svc:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         n = 5000
