@@ -167,11 +167,13 @@ class FaultInjector:
         return out
 
     def flush(self) -> list[Send]:
-        """Whatever is still held back (a reordered last frame), at the end of the stream."""
+        """Whatever is still held back, at the end of the stream. Nothing was sent after it, so
+        it goes out in order after all: it no longer counts as reordered."""
         held, self._held = self._held, None
         if held is None:
             return []
         self.stats["sent"] += 1
+        self.stats["reorder"] -= 1
         return [Send(held)]
 
     def _withheld(self, t: float) -> bool:

@@ -148,14 +148,6 @@ class ListSource(Source):
         return iter(self.items)
 
 
-REORDER_FLUSH_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="BUG replay.faults: a frame still held back for reordering when the stream ends is "
-    "flushed in order but counted in stats['reorder'] (the summary over-reports by one)",
-)
-
-
-@REORDER_FLUSH_BUG
 def test_injector_counts_only_frames_that_were_reordered() -> None:
     items = synth_items("walk", rate=RATE, seed=9, count=3)
     injector = FaultInjector(parse_faults("reorder=1"), seed=0)
