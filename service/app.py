@@ -29,7 +29,7 @@ from service.tracking.skeleton import load_skeleton
 from service.tracking.types import Tracker
 
 _log = get_logger("service")
-ALIVE_SECONDS = 1.0
+ALIVE_SECONDS = 0.5  # a source silent this long is reported stopped (issue 8: within 1 s)
 
 
 class Service:

@@ -320,7 +320,7 @@ async def test_multicast_group_on_loopback() -> None:
         sender.close()
 
 
-async def test_healthz_source_not_alive_after_a_second_of_silence() -> None:
+async def test_healthz_source_not_alive_after_half_a_second_of_silence() -> None:
     import time
 
     now = [time.perf_counter()]
@@ -337,9 +337,9 @@ async def test_healthz_source_not_alive_after_a_second_of_silence() -> None:
             sender.send(make_datagram(1))
             await next_frame(ws)
         assert service.health()["source"]["alive"] is True
-        now[0] += 0.9
+        now[0] += 0.4
         assert service.health()["source"]["alive"] is True
-        now[0] += 0.2  # 1.1 s without a datagram
+        now[0] += 0.2  # 0.6 s without a datagram
         health = service.health()
         assert health["source"]["alive"] is False
         assert health["status"] == "no_source"
