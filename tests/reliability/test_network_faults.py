@@ -77,15 +77,16 @@ async def test_truncated_and_corrupted_datagrams_all_accounted(live_service) -> 
 
 
 async def _stop_and_resume(live_service, seed: int):
-    """120 frames, the source stops for 1 s (1.05 s of silence), then 120 more frames with the
-    counter jumped on as after a controller pause; /healthz before, during and after."""
+    """120 frames, the source stops (/healthz asked after 0.9 s of silence), then 120 more
+    frames with the counter jumped on as after a controller pause; /healthz before, during and
+    after."""
     items = synth_items("walk", rate=RATE, seed=seed, count=360)
     docs = []
     async with live_service() as svc:
         client = await Collector(svc.web.ws_url).start()
         await send_with_faults(items[:120], svc.udp_address, None, rate=RATE, clean_tail=0)
         docs.append(await health(svc.web.url))
-        await asyncio.sleep(1.05)
+        await asyncio.sleep(0.9)  # under 1 s: the target
         docs.append(await health(svc.web.url))
         before = len(client.frames)
         log = await send_with_faults(items[240:], svc.udp_address, None, rate=RATE, clean_head=0)
