@@ -98,6 +98,28 @@ async def wait_for(predicate: Any, limit: float = 10.0) -> None:
         await asyncio.sleep(0.02)
 
 
+PROBE = b"probe"
+
+
+async def subscribe_confirmed(nc: Any, subject: str, probe: str, cb: Any) -> None:
+    """Subscribe ``cb`` and return once the server routes ``subject`` to it.
+
+    nats-py's ``flush()`` writes its PING ahead of a still-pending SUB, so a flush does not
+    prove the subscription exists (CI lost a frame to this): a probe sent to ourselves does.
+    """
+    seen = asyncio.Event()
+
+    async def wrapped(msg: Any) -> None:
+        if msg.data == PROBE:
+            seen.set()
+        else:
+            await cb(msg)
+
+    await nc.subscribe(subject, cb=wrapped)
+    await nc.publish(probe, PROBE)
+    await asyncio.wait_for(seen.wait(), 10)
+
+
 def sample(registry: CollectorRegistry, name: str, **labels: str) -> float:
     value = registry.get_sample_value(name, labels)
     return 0.0 if value is None else value
@@ -113,8 +135,7 @@ async def test_frames_go_to_per_subject_and_all_subjects(nats_server: NatsServer
     async def collect(msg: Any) -> None:
         got.setdefault(msg.subject, []).append(json.loads(msg.data))
 
-    await nc.subscribe("somtrack.v1.*.frames", cb=collect)
-    await nc.flush()
+    await subscribe_confirmed(nc, "somtrack.v1.*.frames", "somtrack.v1.probe.frames", collect)
     await sink.start()
     try:
         await wait_for(lambda: sink.connected)
@@ -163,8 +184,9 @@ async def test_sink_survives_nats_down_and_reconnects(nats_server: NatsServer) -
 
         nc = await nats.connect(nats_server.url)
         try:
-            await nc.subscribe("somtrack.v1.all.frames", cb=collect)
-            await nc.flush()
+            await subscribe_confirmed(
+                nc, "somtrack.v1.all.frames", "somtrack.v1.all.frames", collect
+            )
             sink.publish(frame(42), json.dumps(frame(42)).encode())
             await wait_for(lambda: got == [42])
         finally:
