@@ -89,6 +89,12 @@ class Counts:
         d = self.dropped
         return self.published + d.get("stale", 0) + d.get("tracker_error", 0)
 
+    @property
+    def accounted(self) -> int:
+        """Datagrams with a known fate: rejected, duplicate, reordered or accepted."""
+        d = self.dropped
+        return self.invalid_total + d.get("duplicate", 0) + d.get("reordered", 0) + self.accepted
+
     @classmethod
     def from_text(cls, text: str) -> Counts:
         m = parse_metrics(text)
@@ -535,12 +541,22 @@ def chunks(items: Sequence[Any], size: int) -> Iterator[Sequence[Any]]:
 
 async def settle(base_url: str, datagrams: int, *, within: float = 10.0) -> Counts:
     """Scrape /metrics until the service has received ``datagrams`` and its tracker is idle
-    (the accepted frames are all published or dropped), or ``within`` s have passed."""
+    (every received datagram is accounted: invalid, duplicate, reordered, published or dropped
+    by the tracker), or the counts stood still for 1 s, or ``within`` s have passed.
+
+    Equal counts on two scrapes alone are not enough: on a loaded machine one tracker step can
+    outlast the scrape interval, and the frame in it is neither published nor dropped yet.
+    """
     deadline = time.perf_counter() + within
     counts = await scrape(base_url)
-    previous = None
+    previous, still_since = None, time.perf_counter()
     while time.perf_counter() < deadline:
-        if counts.received >= datagrams and counts == previous:
+        now = time.perf_counter()
+        if counts != previous:
+            still_since = now
+        elif counts.received >= datagrams and (
+            counts.accounted == counts.received or now - still_since >= 1.0
+        ):
             break
         previous = counts
         await asyncio.sleep(0.1)
