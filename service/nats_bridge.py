@@ -31,12 +31,13 @@ import logging
 import re
 from collections import deque
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import nats
-from nats.aio.client import Client
-from nats.aio.msg import Msg
 from prometheus_client import CollectorRegistry, Counter, Gauge
+
+if TYPE_CHECKING:  # nats-py is imported when a connection is made: `somtrack --help` stays quick
+    from nats.aio.client import Client
+    from nats.aio.msg import Msg
 
 from service.messages import filter_message, hello_message
 from service.tracking.skeleton import Skeleton
@@ -103,6 +104,8 @@ async def connect_forever(
 
     Once connected, nats-py reconnects by itself without limit. Cancel the caller to give up.
     """
+    import nats
+
     first = True
     while True:
         try:

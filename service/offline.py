@@ -25,9 +25,8 @@ from service.evaluation import LabelScore, ScoreSummary, labels_from_message
 from service.messages import frame_message, frame_to_input
 from service.tracking.anthropometry import AnthropometryError, load_anthropometry
 from service.tracking.factory import KINDS, default_kind, make_tracker
-from service.tracking.init import METHODS
 from service.tracking.skeleton import SkeletonError, load_skeleton
-from service.tracking.types import Tracker
+from service.tracking.types import INIT_METHODS, Tracker
 
 
 def register(subparsers: Any) -> None:
@@ -46,7 +45,7 @@ def register(subparsers: Any) -> None:
         default=None,
         help="tracker kind (default: robust when available, else paper)",
     )
-    label.add_argument("--init", choices=METHODS, default="auto", help="paper tracker's init")
+    label.add_argument("--init", choices=INIT_METHODS, default="auto", help="paper tracker's init")
     label.add_argument("--anthropometry", metavar="FILE", help="13 measurements (TOML/JSON)")
     label.add_argument("--rate", type=float, help="frame rate in Hz (default: from ts lines)")
     label.add_argument("--out", metavar="OUT.jsonl", help="output file (default: stdout)")

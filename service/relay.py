@@ -21,10 +21,7 @@ import asyncio
 import contextlib
 import json
 import signal
-from typing import Any
-
-from nats.aio.client import Client
-from nats.aio.msg import Msg
+from typing import TYPE_CHECKING, Any
 
 from service.http import WebServer
 from service.logs import configure_logging, get_logger, log_event
@@ -40,6 +37,10 @@ from service.nats_bridge import (
 )
 from service.publisher import EncodedFrame, Publisher, dumps
 from service.tracking.skeleton import load_skeleton
+
+if TYPE_CHECKING:
+    from nats.aio.client import Client
+    from nats.aio.msg import Msg
 
 _log = get_logger("relay")
 

@@ -22,11 +22,12 @@ from service.tracking.pca_init import PcaInitializer, looks_like_tpose
 from service.tracking.skeleton import Skeleton
 from service.tracking.som import SelfOrganizingMap
 from service.tracking.tree_init import TreeInitializer, widths_from_anthropometry
+from service.tracking.types import INIT_METHODS
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-METHODS = ("auto", "pca", "tree")
+METHODS = INIT_METHODS
 
 
 @dataclass(slots=True)

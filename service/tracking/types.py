@@ -16,6 +16,10 @@ from numpy.typing import NDArray
 
 from service.tracking.skeleton import Skeleton
 
+#: The paper tracker's initializers (``--init``); here, not in ``init.py``, so that building the
+#: CLI does not import scipy.
+INIT_METHODS: tuple[str, ...] = ("auto", "pca", "tree")
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
