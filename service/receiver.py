@@ -1,12 +1,18 @@
-"""The UDP receiver: one socket, one trivial receive loop (asyncio-dgram).
+"""The UDP receiver: one socket, drained on every wake-up of the event loop.
 
 Theory of operation: the socket is built here (``SO_RCVBUF``, ``SO_REUSEADDR``, multicast
-membership, bind) and wrapped with ``asyncio_dgram.from_socket``. asyncio-dgram's internal queue
-is unbounded, so the loop does nothing but stamp the receipt time and call the handler, which
-is cheap (allowlist check, parse, hand the newest frame to the tracker's latest-wins slot): the
-queue cannot grow unless the event loop itself is starved. The kernel buffer (``rcvbuf``)
-absorbs bursts; if it overflows, the kernel drops datagrams, the oldest-first semantics the
-DTrack SDK has too.
+membership, bind) and watched with ``loop.add_reader``. On each wake-up the receiver reads every
+datagram the kernel holds (up to ``MAX_BATCH``, then it yields to the loop) and calls the handler
+for each, in arrival order; the handler is cheap (allowlist check, parse, hand the newest frame
+to the tracker's latest-wins slot).
+
+Why not asyncio's datagram transport (and asyncio-dgram on it): it reads *one* datagram per
+loop iteration. When the loop is busy (hundreds of WebSocket clients, 10x the frame rate) the
+rest wait in the kernel buffer, and end-to-end latency reached seconds while ``latency_ms``,
+stamped at the read, looked fine (README reliability, bug 4). Draining keeps the kernel queue
+near empty; the receipt time comes from the kernel (``SO_TIMESTAMPNS``) where available, so
+``latency_ms`` includes any wait in the kernel buffer. If the buffer still overflows, the kernel
+drops the oldest-first semantics the DTrack SDK has too, and the gap is counted as ``missed``.
 """
 
 from __future__ import annotations
@@ -14,18 +20,20 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ipaddress
+import platform
 import socket
 import struct
+import sys
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
-
-import asyncio_dgram
 
 from service.config import is_multicast
 from service.logs import get_logger, log_event
 
 MAX_DATAGRAM = 65535
+MAX_BATCH = 256
+"""Datagrams read per wake-up at most: then the loop serves its other work (clients) first."""
 DatagramHandler = Callable[[bytes, tuple[str, int], float, float], None]
 """``handler(data, (host, port), received_unix_s, received_perf_counter_s)``"""
 
@@ -94,6 +102,8 @@ class UdpReceiver:
     """Receives datagrams and calls ``handler`` for each (on the event loop).
 
     ``clock`` (perf-counter seconds) and ``wall_clock`` (Unix seconds) are injected for tests.
+    ``batches`` counts wake-ups that read something, ``largest_batch`` the most datagrams one
+    wake-up found waiting (a backlog indicator), ``errors`` socket errors (e.g. ICMP).
     """
 
     def __init__(
@@ -108,8 +118,11 @@ class UdpReceiver:
         self.handler = handler
         self.clock = clock
         self.wall_clock = wall_clock
-        self._stream: Any = None
-        self._task: asyncio.Task[None] | None = None
+        self.batches = 0
+        self.largest_batch = 0
+        self.errors = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stamped = _enable_kernel_timestamps(sock) and clock is time.perf_counter
 
     @property
     def address(self) -> tuple[str, int]:
@@ -117,32 +130,79 @@ class UdpReceiver:
         return str(host), int(port)
 
     async def start(self) -> None:
-        self._stream = await asyncio_dgram.from_socket(self.sock)
-        self._task = asyncio.create_task(self._run(), name="udp-receiver")
+        self._loop = asyncio.get_running_loop()
+        self.sock.setblocking(False)
+        self._loop.add_reader(self.sock.fileno(), self._drain)
         log_event(_log, "udp_listening", address=f"{self.address[0]}:{self.address[1]}")
 
-    async def _run(self) -> None:
-        stream = self._stream
-        handler, clock, wall = self.handler, self.clock, self.wall_clock
-        while True:
+    def _drain(self) -> None:
+        sock, handler, clock, wall = self.sock, self.handler, self.clock, self.wall_clock
+        stamped = self._stamped
+        n = 0
+        while n < MAX_BATCH:
             try:
-                data, addr = await stream.recv()
-            except asyncio_dgram.TransportClosed:
-                return
+                if stamped:
+                    data, anc, _flags, addr = sock.recvmsg(MAX_DATAGRAM, _ANC_SPACE)
+                else:
+                    data, addr = sock.recvfrom(MAX_DATAGRAM)
+                    anc = []
+            except (BlockingIOError, InterruptedError):
+                break
             except OSError as exc:  # e.g. ICMP errors reported on the socket
+                self.errors += 1
                 log_event(_log, "udp_error", error=str(exc))
-                continue
+                break
+            n += 1
+            now, now_wall = clock(), wall()
+            kernel = _kernel_time(anc)
+            if kernel is not None and 0.0 <= now_wall - kernel < 60.0:
+                received_wall, received = kernel, now - (now_wall - kernel)
+            else:
+                received_wall, received = now_wall, now
             try:
-                handler(data, addr, wall(), clock())
+                handler(data, addr, received_wall, received)
             except Exception:  # the service never dies on input
                 _log.exception("datagram_handler_failed", extra={"fields": {"bytes": len(data)}})
+        if n:
+            self.batches += 1
+            if n > self.largest_batch:
+                self.largest_batch = n
 
     async def close(self) -> None:
-        if self._stream is not None:
-            self._stream.close()
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+        if self._loop is not None:
+            with contextlib.suppress(ValueError, OSError):  # socket already closed
+                self._loop.remove_reader(self.sock.fileno())
+            self._loop = None
         self.sock.close()
+
+
+# Python does not name it; 35 is Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS, timespec payload) on
+# every architecture but alpha, mips, parisc and sparc, which number socket options differently
+_SO_TIMESTAMPNS: int | None = getattr(socket, "SO_TIMESTAMPNS", None) or (
+    35
+    if sys.platform.startswith("linux")
+    and not platform.machine().startswith(("alpha", "mips", "parisc", "sparc"))
+    else None
+)
+_TIMESPEC = struct.Struct("@qq")
+_ANC_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
+
+
+def _enable_kernel_timestamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram's arrival (Linux); False where it cannot."""
+    if _SO_TIMESTAMPNS is None:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def _kernel_time(anc: Any) -> float | None:
+    """Unix seconds from an ``SCM_TIMESTAMPNS`` control message, else None."""
+    for level, kind, payload in anc:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= 16:
+            sec, nsec = _TIMESPEC.unpack_from(payload)
+            return float(sec) + float(nsec) * 1e-9
+    return None

@@ -1,8 +1,8 @@
 """Overload: 10x the nominal frame rate with 10x the markers, and unbounded-growth checks.
 
 Latest wins: the tracker takes the newest frame, skips the rest (counted ``stale``), so the
-newest frame always gets out and nothing queues. Checked here by counts and sizes (receive
-queue, per-client slots and buffers, RSS); the latency figures are in the bench.
+newest frame always gets out and nothing queues. Checked here by counts and sizes
+(per-client slots and buffers, RSS); the latency figures are in the bench.
 """
 
 from __future__ import annotations
@@ -31,11 +31,9 @@ async def test_ten_times_rate_and_markers_latest_wins(live_service) -> None:
     assert len(items[0].frame.markers) == 180
     async with live_service() as svc:
         client = await Collector(svc.web.ws_url, keep=False).start()
-        queue = svc.receiver._stream._recvq  # asyncio-dgram's (unbounded) receive queue
         sampler = Sampler(
             os.getpid(),
             probes={
-                "recv_queue": queue.qsize,
                 "client_slots": lambda: sum(c.slot is not None for c in svc.publisher.clients),
                 "write_buffer": lambda: max(
                     (c.ws.transport.get_write_buffer_size() for c in svc.publisher.clients),
@@ -54,8 +52,8 @@ async def test_ten_times_rate_and_markers_latest_wins(live_service) -> None:
     assert counts.dropped.get("stale", 0) > 0  # the tracker could not keep up ...
     assert client.frames[-1] == items[-1].frame.frame == last_tracked  # ... the newest got out
     assert len(client.frames) + counts.ws_dropped.get("slow_client", 0) == counts.published
-    # nothing queued up: a handful of datagrams at most, one slot per client
-    assert sampler.peaks["recv_queue"] < 200
+    # nothing queued up in the service: one slot per client (the receiver has no queue of its
+    # own: it drains the kernel buffer on each wake-up, tests/service/test_udp_receiver.py)
     assert sampler.peaks["client_slots"] <= 1
     assert sampler.peaks["write_buffer"] < 1 << 20
     third = len(sampler.rss) // 3

@@ -1,0 +1,98 @@
+"""service.receiver.UdpReceiver on a real UDP socket: drains the kernel queue, keeps order,
+stamps the kernel's arrival time."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+
+from service.receiver import MAX_BATCH, UdpReceiver, make_udp_socket
+
+
+async def kernel_stamps_live(
+    receiver: UdpReceiver, tx: socket.socket, got: list[tuple[bytes, float]]
+) -> None:
+    """Wait until the kernel stamps arrivals: Linux turns timestamping on a moment after the
+    first socket asks (deferred work), and stamps at the read until then. Empties ``got``."""
+    deadline = time.perf_counter() + 5
+    while time.perf_counter() < deadline:
+        got.clear()
+        tx.sendto(b"probe", receiver.address)
+        time.sleep(0.01)  # noqa: ASYNC251 (the probe must wait in the kernel)
+        resumed = time.perf_counter()
+        await asyncio.sleep(0.02)
+        if got and got[0][1] < resumed:
+            got.clear()
+            return
+    raise AssertionError("the kernel never stamped a datagram")
+
+
+async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order() -> None:
+    got: list[tuple[bytes, float]] = []
+    n = MAX_BATCH + 44
+    done = asyncio.Event()
+
+    def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
+        got.append((data, t0))
+        if len(got) == n:
+            done.set()
+
+    receiver = UdpReceiver(make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20), handler)
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        await kernel_stamps_live(receiver, tx, got)
+        before = receiver.batches
+        # the loop is blocked (as by a burst of client work) while all n datagrams arrive
+        for k in range(n):
+            tx.sendto(f"fr {k}\r\n".encode(), receiver.address)
+        time.sleep(0.05)  # noqa: ASYNC251 (blocking the loop is the point)
+        unblocked = time.perf_counter()
+        await asyncio.wait_for(done.wait(), 5)
+    finally:
+        tx.close()
+        await receiver.close()
+    assert [d for d, _ in got] == [f"fr {k}\r\n".encode() for k in range(n)]
+    # one wake-up read MAX_BATCH, then it yielded to the loop and came back for the rest
+    assert receiver.largest_batch == MAX_BATCH
+    assert receiver.batches - before == 2
+    # the receipt time is the kernel's arrival time, not the (later) read: latency_ms then
+    # includes the time a datagram waited in the kernel buffer
+    late = [(k, t0 - unblocked) for k, (_, t0) in enumerate(got) if t0 >= unblocked]
+    assert not late
+    assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
+
+
+async def test_handler_errors_are_logged_and_the_next_datagram_still_arrives() -> None:
+    got: list[bytes] = []
+    done = asyncio.Event()
+
+    def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
+        if data == b"boom":
+            raise RuntimeError("handler bug")
+        got.append(data)
+        if data == b"b":
+            done.set()
+
+    receiver = UdpReceiver(make_udp_socket("127.0.0.1", 0), handler)
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for data in (b"a", b"boom", b"b"):
+            tx.sendto(data, receiver.address)
+        await asyncio.wait_for(done.wait(), 5)
+    finally:
+        tx.close()
+        await receiver.close()
+    assert got == [b"a", b"b"]
+
+
+async def test_close_stops_reading_and_releases_the_port() -> None:
+    receiver = UdpReceiver(make_udp_socket("127.0.0.1", 0), lambda *a: None)
+    await receiver.start()
+    host, port = receiver.address
+    await receiver.close()
+    await receiver.close()  # twice is fine
+    again = make_udp_socket(host, port)  # the port is free again
+    again.close()
