@@ -18,6 +18,15 @@ a joint's visible marker is mislabeled; how often a measured joint reported with
 >= 0.9 is wrong; per-frame time (p50 / p99) and headroom over 300 Hz (frames/s / 300).
 
     python -m bench robust
+
+Filters for development (the README table is always a full run): ``BENCH_ROBUST_ONLY`` (comma
+list of substrings of source names), ``BENCH_ROBUST_CONDITIONS`` (comma list, e.g.
+``occlusion,both``; ``synth`` selects the scenarios), ``BENCH_ROBUST_RATES`` (``native``, ``60``),
+``BENCH_ROBUST_PAPER=0`` (skip the paper baseline; its columns print ``-``).
+
+Joints the skeleton does not have (fingertip markers when it has no tips): their markers count
+as the capture's spare markers (left out of ``clean``, ghost material under ``ghosts``), for
+every tracker alike: a labeler cannot be asked to give a label its skeleton does not have.
 """
 
 from __future__ import annotations
@@ -46,6 +55,17 @@ ARMS = {
 MAX_SECONDS = float(os.environ.get("BENCH_ROBUST_SECONDS", "8"))
 
 
+def _env_list(name: str) -> tuple[str, ...] | None:
+    raw = os.environ.get(name, "").strip()
+    return tuple(x.strip() for x in raw.split(",") if x.strip()) or None
+
+
+ONLY = _env_list("BENCH_ROBUST_ONLY")
+ONLY_CONDITIONS = _env_list("BENCH_ROBUST_CONDITIONS")
+ONLY_RATES = _env_list("BENCH_ROBUST_RATES")
+WITH_PAPER = os.environ.get("BENCH_ROBUST_PAPER", "1") != "0"
+
+
 @dataclass(frozen=True, slots=True)
 class Item:
     """One frame as the trackers see it, with its truth."""
@@ -66,6 +86,21 @@ def source_items(
     src = open_source(spec, rate=rate, seed=seed, place="random", duration=seconds)
     out = [Item(frame_to_input(it.frame), it.truth) for it in src if it.truth is not None]
     return out, float(src.rate)
+
+
+def restrict_to_skeleton(items: list[Item], skeleton: Skeleton) -> list[Item]:
+    """Markers labeled with joints ``skeleton`` lacks become spare markers (truth ghosts)."""
+    known = set(skeleton.joints)
+    out = []
+    for it in items:
+        extra = [m for m, j in it.truth.labels.items() if j not in known]
+        if not extra:
+            out.append(it)
+            continue
+        labels = {m: j for m, j in it.truth.labels.items() if j in known}
+        truth = replace(it.truth, labels=labels, ghosts=tuple(it.truth.ghosts) + tuple(extra))
+        out.append(Item(it.inputs, truth))
+    return out
 
 
 def _subset(inputs: FrameInput, keep: np.ndarray, ids: np.ndarray | None = None) -> FrameInput:
@@ -297,10 +332,21 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
 
     s17 = load_skeleton("paper-17")
     s19 = load_skeleton("paper-19")
+    conditions = [c for c in CONDITIONS if ONLY_CONDITIONS is None or c in ONLY_CONDITIONS]
+    rates = [
+        r
+        for r, name in ((None, "native"), (60.0, "60"))
+        if ONLY_RATES is None or name in ONLY_RATES
+    ]
     for path in sorted(DATA.glob("*.c3d")):
-        for rate in (None, 60.0):
+        if ONLY is not None and not any(o in path.stem for o in ONLY):
+            continue
+        if not conditions:
+            break
+        for rate in rates:
             base, r = source_items(str(path), rate=rate, seconds=MAX_SECONDS)
-            for cond in CONDITIONS:
+            base = restrict_to_skeleton(base, s17)
+            for cond in conditions:
                 items = apply_condition(base, cond, r, seed=1)
                 yield (
                     path.stem,
@@ -308,9 +354,13 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
                     f"{r:g}",
                     len(items),
                     run("robust", s17, items, r),
-                    run("paper", s17, items, r),
+                    _paper(s17, items, r),
                 )
+    if ONLY_CONDITIONS is not None and "synth" not in ONLY_CONDITIONS:
+        return
     for name in SCENARIOS:
+        if ONLY is not None and not any(o in name for o in ONLY):
+            continue
         items, r = source_items(f"synth:{name}", seconds=max(MAX_SECONDS, 8.0), seed=1)
         yield (
             name,
@@ -318,8 +368,15 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
             f"{r:g}",
             len(items),
             run("robust", s19, items, r),
-            run("paper", s19, items, r),
+            _paper(s19, items, r),
         )
+
+
+def _paper(skeleton: Skeleton, items: list[Item], rate: float) -> Score:
+    if WITH_PAPER:
+        return run("paper", skeleton, items, rate)
+    nan = float("nan")
+    return Score(0, nan, nan, nan, 0, nan, 0.0, 0.0, 0.0, 0)
 
 
 def main() -> None:

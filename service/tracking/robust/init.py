@@ -45,6 +45,79 @@ def yaw_frame(head_rot: FloatArray, head_axes: FloatArray) -> FloatArray:
     return np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
 
 
+def body_frame(
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    head_axes: FloatArray,
+    markers: FloatArray,
+    available: BoolArray,
+    radius: float,
+) -> FloatArray:
+    """(3, 3) columns (right, forward, up): the yaw frame tilted onto the body's long axis.
+
+    The mean pose hangs the body below the head; a person lying, rolling or bent over is not.
+    The body's "down" is taken from the markers themselves: the direction from the head to the
+    median of the available markers within ``radius`` mm (the skeleton's reach). Forward is the
+    head's forward made orthogonal to it (the right axis when they are nearly parallel). Fewer
+    than 3 such markers: the yaw frame. For an upright person this is the yaw frame up to the
+    lean of the trunk (4-9 degrees median on the captures of ../shared/data).
+    """
+    d = markers - head_pos
+    near = available & (np.einsum("ij,ij->i", d, d) <= radius * radius)
+    if int(np.sum(near)) < 3:
+        return yaw_frame(head_rot, head_axes)
+    down = np.median(d[near], axis=0)
+    n = float(np.linalg.norm(down))
+    if n < 1e-6:
+        return yaw_frame(head_rot, head_axes)
+    up = -down / n
+    fwd = head_rot @ head_axes[1]
+    fwd = fwd - (fwd @ up) * up
+    if float(np.linalg.norm(fwd)) < 0.3:  # looking along the body: right axis instead
+        right = head_rot @ head_axes[0]
+        right = right - (right @ up) * up
+        fwd = np.cross(up, right)
+    fwd = fwd / max(float(np.linalg.norm(fwd)), 1e-9)
+    right = np.cross(fwd, up)
+    return np.stack([right, fwd, up], axis=1)
+
+
+def torso_frame(
+    head_pos: FloatArray,
+    torso_pos: FloatArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+) -> FloatArray:
+    """(3, 3) columns (right, forward, up) from labeled torso markers, else ``fallback``.
+
+    torso_pos (J, 3) mm, NaN where unseen. Up points from the centroid of the seen torso markers
+    to the head, right along the seen left -> right twins (shoulders, pelvis markers), made
+    orthogonal to up. The mean pose is anatomical (arms hang along the trunk, feet point to the
+    front of the body): this frame holds it when the head is turned against the trunk or the
+    person lies, where the head's heading does not.
+    """
+    seen = np.isfinite(torso_pos[:, 0])
+    if not seen.any():
+        return fallback
+    up = head_pos - np.mean(torso_pos[seen], axis=0)
+    n = float(np.linalg.norm(up))
+    if n < 1e-6:
+        return fallback
+    up = up / n
+    pair = seen[left] & seen[right]
+    if not pair.any():
+        return fallback
+    r = np.sum(torso_pos[right[pair]] - torso_pos[left[pair]], axis=0)
+    r = r - (r @ up) * up
+    nr = float(np.linalg.norm(r))
+    if nr < 1e-6:
+        return fallback
+    r = r / nr
+    fwd = np.cross(up, r)
+    return np.stack([r, fwd, up], axis=1)
+
+
 def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArray:
     """(J, 3) mm offsets from the head in the yaw frame (right, forward, up): standing, arms down.
 

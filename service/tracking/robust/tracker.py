@@ -70,6 +70,7 @@ BoolArray = NDArray[np.bool_]
 KEEP_BONES_ITERATIONS = 2
 COMMIT_SEEN_FRACTION = 2.0 / 3.0  # an initial labeling must see this share of the joints
 COMMIT_TORSO_MISSING = 1  # ... and all torso joints but this many
+UPRIGHT_COS = math.cos(math.radians(45.0))  # trunk nearer vertical than horizontal: upright
 
 
 @dataclass(slots=True)
@@ -89,6 +90,7 @@ class _Subject:
     coexist: dict[int, int] = field(default_factory=dict)  # marker id -> bitmask of joints
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
+    lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
     last_seen_any: float = -math.inf
@@ -125,6 +127,7 @@ class RobustTracker:
         self._prior_sig = free.prior_sigma(self._mean_pose, self.topo, self._bone_ref)
         self._bone_dir = free.bone_directions(self._mean_pose, self.topo)
         self._no_dir = np.zeros_like(self._bone_dir)
+        self._reach_max = float(np.max(free.reach(self.topo, self._bone_ref)))
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
         self.reset()
@@ -190,11 +193,14 @@ class RobustTracker:
             if subj.committed:
                 prob, pred, sig = self._tracking_problem(subj, markers, ids, valid, pos, rot, t, dt)
             else:
-                prob = self._free_problem(subj, markers, valid, pos, rot)
+                prob = self._free_problem(subj, markers, valid, pos, rot, start=True)
                 pred, sig = prob.cpos[:, 0, :].copy(), prob.csig[:, 0].copy()
             problems.append(prob)
             active.append((subj, pos, rot, pred, sig))
-        depth = [MAX_BRANCH_DEPTH if a[0].committed else 0 for a in active]
+        # Exact duplicate resolution while tracking and for a start along the trunk (lying:
+        # the greedy one gives a leg's markers to the other leg there); greedy for an upright
+        # start, as for the re-identification solve.
+        depth = [MAX_BRANCH_DEPTH if a[0].committed or a[0].lying else 0 for a in active]
         slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap, depth)
         owned = np.full(markers.shape[0], -1, np.int64)
         labels = []
@@ -355,9 +361,55 @@ class RobustTracker:
         available: BoolArray,
         head_pos: FloatArray,
         head_rot: FloatArray,
+        *,
+        start: bool = False,
+    ) -> Problem:
+        """The state-free problem: the mean pose in the head's yaw frame, or along the trunk.
+
+        The re-identification solve (``start`` False) and the start of an upright person use
+        the head's yaw frame and the bone directions in the head's frame. At the start
+        (``start``), when the marker cloud's long axis is more than 45 degrees from the room's
+        vertical (lying, rolling, bent over: the mean pose cannot hang below the head), a first
+        pass in that axis' frame finds the torso, and the problem is posed in the frame of the
+        trunk (:func:`init.torso_frame`): the mean pose is anatomical, and the head may be turned
+        against the trunk.
+        """
+        yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
+        head_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
+        subj.lying = False
+        if not start:
+            return self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
+                                         head_dir)  # fmt: skip
+        base = free.body_frame(head_pos, head_rot, self.skeleton.head_axes, markers, available,
+                               self._reach_max)  # fmt: skip
+        if base[2, 2] >= UPRIGHT_COS:
+            return self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
+                                         head_dir)  # fmt: skip
+        subj.lying = True
+        first = self._free_problem_in(subj, markers, available, head_pos, head_rot, base,
+                                      head_dir)  # fmt: skip
+        p = self.params
+        slots, _ = solve_exclusive(self.topo, first, p.chirality_cost, p.pair_cap)
+        torso_idx = assigned_markers(first, slots)
+        tor = self.topo.torso
+        tpos = np.full((self.topo.n_joints, 3), np.nan)
+        seen = torso_idx[tor] >= 0
+        tpos[tor[seen]] = markers[torso_idx[tor[seen]]]
+        frame = free.torso_frame(head_pos, tpos, self.topo.chir_left, self.topo.chir_right, base)
+        return self._free_problem_in(subj, markers, available, head_pos, head_rot, frame,
+                                     self._bone_dir @ frame.T)  # fmt: skip
+
+    def _free_problem_in(
+        self,
+        subj: _Subject,
+        markers: FloatArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        frame: FloatArray,
+        bone_dir: FloatArray,
     ) -> Problem:
         p = self.params
-        frame = free.yaw_frame(head_rot, self.skeleton.head_axes)
         prior = head_pos + subj.pose @ frame.T
         if subj.committed:
             bl, bs = subj.bones.mean, subj.bones.sigma(p)
@@ -374,7 +426,6 @@ class RobustTracker:
             np.maximum(lo, 0.0), hi, p.miss_cost, free.PRIOR_CAP, p.kmax_free,
         )  # fmt: skip
         csig[0, 0] = p.noise_mm
-        bone_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
         return Problem(cidx, cpos, csig, unary, bl, bs, pl, ps, self._axis(head_rot), bone_dir,
                        p.direction_weight, p.dangle_cost)  # fmt: skip
 

@@ -6,11 +6,13 @@ Frames come from ``replay`` (synthetic scenarios, and short excerpts of the real
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from bench.bench_robust import apply_condition, run, source_items
+from bench.bench_robust import Item, apply_condition, run, source_items
 from service.tracking.skeleton import load_skeleton
 
 S19 = load_skeleton("paper-19")
@@ -104,3 +106,35 @@ def test_real_capture_occlusion_beats_the_paper(shared_data: Path) -> None:
     paper = run("paper", S17, items, rate)
     assert robust.correct >= 0.8  # the fastest capture; the 99.5 % target is not met here yet
     assert robust.correct > paper.correct + 0.1
+
+
+def _lying(items: list, seed: int) -> list:
+    """``items`` with the whole scene tipped over: the person lies on the floor (z up)."""
+    rng = np.random.default_rng(seed)
+    yaw = rng.uniform(0.0, 2.0 * np.pi)
+    # 90 degrees about the room x axis (standing -> lying on the back or front), then a heading
+    tip = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ tip
+    out = []
+    for it in items:
+        f = it.inputs
+        lift = np.array([0.0, 0.0, 150.0])  # the back on the floor, not under it
+        inputs = replace(
+            f,
+            markers=f.markers @ rot.T + lift,
+            body_positions=f.body_positions @ rot.T + lift,
+            body_rotations=np.einsum("ij,bjk->bik", rot, f.body_rotations),
+        )
+        out.append(Item(inputs, it.truth))
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["tpose", "walk"])
+def test_a_person_lying_on_the_floor_starts(scenario: str) -> None:
+    """The mean pose hangs below the head; lying, the start must find the trunk instead."""
+    for seed in (1, 2):
+        items, rate = _synth(scenario, 3.0, seed=seed)
+        robust = run("robust", S19, _lying(items, seed), rate)
+        assert robust.first_correct_s <= 0.5
+        assert robust.correct >= 0.99
