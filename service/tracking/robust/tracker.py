@@ -93,6 +93,7 @@ class _Subject:
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
+    anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
     last_seen_any: float = -math.inf
 
 
@@ -186,6 +187,7 @@ class RobustTracker:
             self._subjects[body_id] = subj
             if body_id in present:
                 subj.last_present = t
+                subj.anchor_t = t
                 subj.head_rot = rot
             subj.coasting = body_id not in present
             if subj.committed and t - subj.last_seen_any > p.lost_after_s:
@@ -314,14 +316,16 @@ class RobustTracker:
     def _coasting_heads(
         self, present: set[int], t: float
     ) -> list[tuple[int, FloatArray, FloatArray]]:
-        """Committed subjects whose head body dropped out briefly: their predicted head pose.
+        """Committed subjects whose head body is missing: their predicted head pose.
 
-        Their markers keep being labeled (the head is reported ``predicted``, with an
-        uncertainty growing with the gap) for up to ``lost_after_s``; then they are lost.
+        Their markers keep being labeled (the head is reported ``predicted``). While trunk
+        markers are labeled, each frame carries the head's pose along with them
+        (:meth:`_head_from_trunk`); once nothing has carried it for ``lost_after_s`` the subject
+        is lost.
         """
         out = []
         for body_id, subj in self._subjects.items():
-            gap = t - subj.last_present
+            gap = t - subj.anchor_t
             if body_id in present or not subj.committed or gap > self.params.lost_after_s:
                 continue
             m = subj.motion
@@ -329,6 +333,30 @@ class RobustTracker:
             pos = m.seen_pos[0] + m.vel[0] * tau * (1.0 - np.exp(-gap / tau))
             out.append((body_id, pos, subj.head_rot))
         return out
+
+    def _head_from_trunk(
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, t: float
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """The missing head body's pose moved with the torso markers since the last frame.
+
+        Torso joints measured last frame and labeled now: with three or more, the rigid motion
+        (least squares, Kabsch) of their markers moves the head's position and rotation; with
+        one or two, their mean displacement moves its position. None: no such joint.
+        """
+        m = subj.motion
+        tor = self.topo.torso
+        both = (midx[tor] >= 0) & (m.seen_t[tor] >= m.t)
+        if not both.any():
+            return None
+        prev = m.pos[tor[both]]
+        cur = markers[midx[tor[both]]]
+        if prev.shape[0] < 3:
+            return m.pos[0] + np.mean(cur - prev, axis=0), subj.head_rot
+        cp, cc = prev.mean(axis=0), cur.mean(axis=0)
+        u, _, vt = np.linalg.svd((prev - cp).T @ (cur - cc))
+        d = 1.0 if np.linalg.det(vt.T @ u.T) >= 0 else -1.0
+        rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        return rot @ (m.pos[0] - cp) + cc, rot @ subj.head_rot
 
     def _new_subject(self, body_id: int) -> _Subject:
         nj = self.topo.n_joints
@@ -345,6 +373,7 @@ class RobustTracker:
         """Start a lost subject over (state-free), keeping what it learned about the body."""
         fresh = self._new_subject(subj.body_id)
         fresh.last_present = subj.last_present
+        fresh.anchor_t = subj.anchor_t
         fresh.pose = subj.pose
         self._subjects[subj.body_id] = fresh
         self._restarts += 1
@@ -447,7 +476,7 @@ class RobustTracker:
         # One pass: joints unseen last frame back on their bones, gates, unary costs, id
         # reservation (a marker continuing a joint's id within 2 sigma of its prediction is that
         # joint's), the reach gate and the head row.
-        head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.last_present, 0.0)
+        head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
         tp = self.topo
         cidx, cpos, csig, unary, recent = tracking_candidates(
             markers, ids, available, pred, sig, base, subj.motion.seen_t, subj.motion.t,
@@ -519,6 +548,11 @@ class RobustTracker:
             subj.motion.vel[changed] = 0.0
             subj.streak[changed] = 0
             reinit = 1
+        if subj.coasting:
+            carried = self._head_from_trunk(subj, midx, markers, t)
+            if carried is not None:
+                head_pos, subj.head_rot = carried
+                subj.anchor_t = t
         seen = midx >= 0
         seen[0] = True
         meas = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)

@@ -138,3 +138,26 @@ def test_a_person_lying_on_the_floor_starts(scenario: str) -> None:
         robust = run("robust", S19, _lying(items, seed), rate)
         assert robust.first_correct_s <= 0.5
         assert robust.correct >= 0.99
+
+
+def test_a_head_body_missing_for_two_seconds_is_carried_by_the_trunk() -> None:
+    """The head body drops out for longer than ``lost_after_s`` while the markers stay."""
+    items, rate = _synth("walk", 6.0)
+    gap = range(int(2.0 * rate), int(4.0 * rate))
+    cut = [
+        Item(
+            replace(
+                it.inputs,
+                body_ids=it.inputs.body_ids[:0],
+                body_positions=it.inputs.body_positions[:0],
+                body_rotations=it.inputs.body_rotations[:0],
+            )
+            if f in gap
+            else it.inputs,
+            it.truth,
+        )
+        for f, it in enumerate(items)
+    ]
+    robust = run("robust", S19, cut, rate)
+    assert robust.correct >= 0.99
+    assert robust.reinits == 0
