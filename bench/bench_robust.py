@@ -24,6 +24,10 @@ list of substrings of source names), ``BENCH_ROBUST_CONDITIONS`` (comma list, e.
 ``occlusion,both``; ``synth`` selects the scenarios), ``BENCH_ROBUST_RATES`` (``native``, ``60``),
 ``BENCH_ROBUST_PAPER=0`` (skip the paper baseline; its columns print ``-``).
 
+Frames before the capture's first head body are not scored (for every tracker alike): a subject
+is a head body (issue 5), and before one exists there is nobody to label; the frame count shows
+them as ``-N``. Frames where a head body drops out *after* it appeared are scored.
+
 Joints the skeleton does not have (fingertip markers when it has no tips): their markers count
 as the capture's spare markers (left out of ``clean``, ghost material under ``ghosts``), for
 every tracker alike: a labeler cannot be asked to give a label its skeleton does not have.
@@ -226,6 +230,7 @@ class Score:
     reinits: int
     errors: int = 0  # frames where update() caught an exception (must be 0)
     cpu_ms: float = 0.0  # mean CPU time of this thread per frame (less sensitive to load)
+    unscored: int = 0  # frames before the first head body (not scored, still timed)
 
     @property
     def headroom(self) -> float:
@@ -252,6 +257,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
     errors = 0
     frames = 0
     cpu: list[float] = []
+    unscored = 0
     for f, it in enumerate(items):
         c0 = time.thread_time()
         t0 = time.perf_counter()
@@ -259,6 +265,9 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
         times.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
         frames += 1
+        if unscored == f and it.inputs.body_ids.shape[0] == 0:
+            unscored += 1  # no head body yet: no subject to label
+            continue
         reinits += res.reinitializations
         errors += "error" in res.info
         ids = it.inputs.marker_ids
@@ -308,6 +317,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
         cpu_ms=float(np.mean(cpu) * 1e3) if cpu else 0.0,
         reinits=reinits,
         errors=errors,
+        unscored=unscored,
     )
 
 
@@ -398,7 +408,7 @@ def main() -> None:
     for src, cond, rate, n, rb, pp in rows():
         errors += rb.errors + pp.errors
         print(
-            f"| {src} | {cond} | {rate} | {n} "
+            f"| {src} | {cond} | {rate} | {n}{f' (-{rb.unscored})' if rb.unscored else ''} "
             f"| {_fmt(rb.correct, True)} / {_fmt(pp.correct, True)} "
             f"| {_fmt(rb.ghosts, True)} / {_fmt(pp.ghosts, True)} "
             f"| {_fmt(rb.first_correct_s)} / {_fmt(pp.first_correct_s)} "
