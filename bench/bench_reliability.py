@@ -538,7 +538,8 @@ async def overload_bench(log_dir: Path) -> str:
                     name,
                     f"{streamer.sent} datagrams, {streamer.sent / seconds:,.0f}/s offered",
                     f"{counts.received} ({kernel} dropped by the kernel, {missed} counted missed)",
-                    f"{counts.published} published, {counts.dropped.get('stale', 0)} stale",
+                    f"{counts.published} published, {counts.dropped.get('stale', 0)} stale, "
+                    f"{counts.dropped.get('backlog', 0)} skipped unparsed (backlog)",
                     f"{lost}",
                     f"{_fmt(percentile(client.latencies_ms, 50))} / "
                     f"{_fmt(percentile(client.latencies_ms, 99))} / "

@@ -85,9 +85,10 @@ class Counts:
 
     @property
     def accepted(self) -> int:
-        """Frames handed to the tracker slot (published, or dropped stale / by a tracker error)."""
+        """Frames handed to the tracker slot (published, or dropped stale / by a tracker error)
+        or skipped unparsed behind a newer one while the service was behind (``backlog``)."""
         d = self.dropped
-        return self.published + d.get("stale", 0) + d.get("tracker_error", 0)
+        return self.published + d.get("stale", 0) + d.get("tracker_error", 0) + d.get("backlog", 0)
 
     @property
     def accounted(self) -> int:

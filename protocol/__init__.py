@@ -56,10 +56,12 @@ from protocol.receiver import (
     FrameCounterReset,
     FrameReceived,
     FrameReordered,
+    FrameSkipped,
     FramesMissed,
     LineRejected,
     Receiver,
     ReceiverStats,
+    peek_frame_counter,
 )
 
 __all__ = [
@@ -81,6 +83,7 @@ __all__ = [
     "FrameCounterReset",
     "FrameReceived",
     "FrameReordered",
+    "FrameSkipped",
     "FramesMissed",
     "Hand",
     "HumanJoint",
@@ -107,4 +110,5 @@ __all__ = [
     "padded_bodies",
     "parse_datagram",
     "parse_datagram_lenient",
+    "peek_frame_counter",
 ]

@@ -19,6 +19,11 @@ one accepted so far (modulo 2**32, since ``fr`` is an unsigned 32-bit counter):
 A datagram that is no frame at all gives :class:`DatagramRejected` with its reason; malformed
 lines inside an otherwise good frame give one :class:`LineRejected` each, before the frame's
 event. Every event is counted in :attr:`Receiver.stats`.
+
+:meth:`Receiver.skip` is for a caller that is behind (a newer datagram is already waiting) and
+will not track this one anyway: only the ``fr`` counter is read (:func:`peek_frame_counter`), so
+the sequence stays right (the next frame is not counted missed), and the datagram is reported as
+:class:`FrameSkipped`; whether the rest of it was valid is not known.
 """
 
 from __future__ import annotations
@@ -36,10 +41,12 @@ __all__ = [
     "FrameCounterReset",
     "FrameReceived",
     "FrameReordered",
+    "FrameSkipped",
     "FramesMissed",
     "LineRejected",
     "Receiver",
     "ReceiverStats",
+    "peek_frame_counter",
 ]
 
 _MOD = 1 << 32
@@ -109,8 +116,19 @@ class FrameCounterReset:
     frame: int
 
 
+@dataclass(frozen=True, slots=True)
+class FrameSkipped:
+    """A datagram passed to :meth:`Receiver.skip`: not parsed; ``frame`` is its counter, or
+    ``None`` when it has no readable ``fr`` line. ``size`` in bytes; ``now`` as given."""
+
+    frame: int | None
+    size: int
+    now: float | None
+
+
 Event = (
     FrameReceived
+    | FrameSkipped
     | DatagramRejected
     | LineRejected
     | FramesMissed
@@ -132,6 +150,7 @@ class ReceiverStats:
     duplicates: int = 0
     reordered: int = 0
     resets: int = 0
+    skipped: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
     lines_invalid: Counter[str] = field(default_factory=Counter)
     unknown_lines: Counter[str] = field(default_factory=Counter)
@@ -145,6 +164,7 @@ class ReceiverStats:
             "duplicates": self.duplicates,
             "reordered": self.reordered,
             "resets": self.resets,
+            "skipped": self.skipped,
             "rejected": dict(self.rejected),
             "lines_invalid": dict(self.lines_invalid),
             "unknown_lines": dict(self.unknown_lines),
@@ -188,6 +208,21 @@ class Receiver:
             events.append(FrameReceived(frame, now, result.issues))
         return events
 
+    def skip(self, data: bytes, now: float | None = None) -> list[Event]:
+        """Count one datagram without parsing it: sequence events (a duplicate or reordered
+        counter is reported as such), else :class:`FrameSkipped`."""
+        self.stats.datagrams += 1
+        counter = peek_frame_counter(data)
+        if counter is not None:
+            sequence, fresh = self._sequence(Frame(frame=counter))
+            if not fresh:
+                return sequence
+        else:
+            sequence = []
+        self.stats.skipped += 1
+        sequence.append(FrameSkipped(counter, len(data), now))
+        return sequence
+
     def _sequence(self, frame: Frame) -> tuple[list[Event], bool]:
         """Classify ``frame.frame`` against the newest accepted counter and update it.
 
@@ -212,3 +247,18 @@ class Receiver:
             return [FramesMissed(previous, current, ahead - 1)], True
         self.stats.resets += 1
         return [FrameCounterReset(previous, current)], True
+
+
+def peek_frame_counter(data: bytes) -> int | None:
+    """The counter of the ``fr`` line (the first one, at the start or after a newline), read
+    without parsing anything else; ``None`` when there is none or it is not an unsigned 32-bit
+    integer."""
+    start = 0 if data.startswith(b"fr ") else data.find(b"\nfr ") + 1
+    if start == 0 and not data.startswith(b"fr "):
+        return None
+    end = data.find(b"\n", start)
+    fields = data[start : len(data) if end < 0 else end].split()
+    if len(fields) != 2 or not fields[1].isdigit():
+        return None
+    value = int(fields[1])
+    return value if value < _MOD else None

@@ -115,7 +115,11 @@ class Service:
             )
             self.pipeline.recorder = self.recorder
         self.receiver = UdpReceiver(
-            sock, self.pipeline.on_datagram, clock=self.clock, wall_clock=self.wall_clock
+            sock,
+            self.pipeline.on_datagram,
+            skim=self.pipeline.skim_datagram,
+            clock=self.clock,
+            wall_clock=self.wall_clock,
         )
         try:
             self.pipeline.start()

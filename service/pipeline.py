@@ -35,6 +35,7 @@ from protocol.receiver import (
     FrameCounterReset,
     FrameReceived,
     FrameReordered,
+    FrameSkipped,
     FramesMissed,
     LineRejected,
     Receiver,
@@ -208,6 +209,28 @@ class Pipeline:
         for event in events:
             if isinstance(event, FrameReceived):
                 self._accept(event.frame, received, t0)
+            else:
+                self._count(event, addr)
+
+    def skim_datagram(self, data: bytes, addr: tuple[str, int], received: float, t0: float) -> None:
+        """Handle one datagram the receiver found behind a newer one after waiting too long:
+        counted and sequenced by its ``fr`` counter, recorded, but not parsed or tracked
+        (``frames_dropped_total{reason="backlog"}``); never raises on input."""
+        metrics = self.metrics
+        metrics.datagrams_received.inc()
+        if not self.allowlist.allows(addr[0]):
+            metrics.datagram_invalid("foreign_source")
+            return
+        if self.recorder is not None:
+            self.recorder.write(data)
+        for event in self.sequencer.skip(data, t0):
+            if isinstance(event, FrameSkipped):
+                metrics.frame_dropped("backlog")
+                self.last_datagram = t0
+                self._arrivals.append(t0)
+                if event.frame is not None:
+                    self.last_frame = event.frame
+                self.ratelog.event("frames_backlog", "backlog", frame=event.frame, bytes=event.size)
             else:
                 self._count(event, addr)
 

@@ -34,6 +34,10 @@ from service.logs import get_logger, log_event
 MAX_DATAGRAM = 65535
 MAX_BATCH = 256
 """Datagrams read per wake-up at most: then the loop serves its other work (clients) first."""
+BACKLOG_SECONDS = 0.05
+"""A datagram that waited longer than this in the kernel while a newer one waits behind it goes
+to the ``skim`` handler (counted, not parsed): latest-wins would drop it unparsed-or-not, and
+parsing it would only make the service later (10x markers at 10x rate: 0.3 ms each)."""
 DatagramHandler = Callable[[bytes, tuple[str, int], float, float], None]
 """``handler(data, (host, port), received_unix_s, received_perf_counter_s)``"""
 
@@ -102,8 +106,10 @@ class UdpReceiver:
     """Receives datagrams and calls ``handler`` for each (on the event loop).
 
     ``clock`` (perf-counter seconds) and ``wall_clock`` (Unix seconds) are injected for tests.
-    ``batches`` counts wake-ups that read something, ``largest_batch`` the most datagrams one
-    wake-up found waiting (a backlog indicator), ``errors`` socket errors (e.g. ICMP).
+    ``skim`` (optional) gets, instead of ``handler``, each datagram older than ``backlog``
+    seconds that has a newer one waiting behind it in the same wake-up. ``batches`` counts
+    wake-ups that read something, ``largest_batch`` the most datagrams one wake-up found waiting,
+    ``skimmed`` the datagrams given to ``skim``, ``errors`` socket errors (e.g. ICMP).
     """
 
     def __init__(
@@ -111,15 +117,20 @@ class UdpReceiver:
         sock: socket.socket,
         handler: DatagramHandler,
         *,
+        skim: DatagramHandler | None = None,
+        backlog: float = BACKLOG_SECONDS,
         clock: Callable[[], float] = time.perf_counter,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.sock = sock
         self.handler = handler
+        self.skim = skim
+        self.backlog = backlog
         self.clock = clock
         self.wall_clock = wall_clock
         self.batches = 0
         self.largest_batch = 0
+        self.skimmed = 0
         self.errors = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stamped = _enable_kernel_timestamps(sock) and clock is time.perf_counter
@@ -135,11 +146,11 @@ class UdpReceiver:
         self._loop.add_reader(self.sock.fileno(), self._drain)
         log_event(_log, "udp_listening", address=f"{self.address[0]}:{self.address[1]}")
 
-    def _drain(self) -> None:
-        sock, handler, clock, wall = self.sock, self.handler, self.clock, self.wall_clock
-        stamped = self._stamped
-        n = 0
-        while n < MAX_BATCH:
+    def _read(self) -> list[tuple[bytes, Any, float, float]]:
+        """Up to MAX_BATCH waiting datagrams: (data, addr, received Unix s, received perf s)."""
+        sock, clock, wall, stamped = self.sock, self.clock, self.wall_clock, self._stamped
+        batch: list[tuple[bytes, Any, float, float]] = []
+        while len(batch) < MAX_BATCH:
             try:
                 if stamped:
                     data, anc, _flags, addr = sock.recvmsg(MAX_DATAGRAM, _ANC_SPACE)
@@ -152,21 +163,31 @@ class UdpReceiver:
                 self.errors += 1
                 log_event(_log, "udp_error", error=str(exc))
                 break
-            n += 1
             now, now_wall = clock(), wall()
             kernel = _kernel_time(anc)
             if kernel is not None and 0.0 <= now_wall - kernel < 60.0:
-                received_wall, received = kernel, now - (now_wall - kernel)
+                batch.append((data, addr, kernel, now - (now_wall - kernel)))
             else:
-                received_wall, received = now_wall, now
+                batch.append((data, addr, now_wall, now))
+        return batch
+
+    def _drain(self) -> None:
+        batch = self._read()
+        if not batch:
+            return
+        n = len(batch)
+        self.batches += 1
+        self.largest_batch = max(self.largest_batch, n)
+        skim, handler = self.skim, self.handler
+        cutoff = self.clock() - self.backlog
+        for i, (data, addr, wall, t0) in enumerate(batch):
+            call = skim if skim is not None and i < n - 1 and t0 < cutoff else handler
+            if call is skim:
+                self.skimmed += 1
             try:
-                handler(data, addr, received_wall, received)
+                call(data, addr, wall, t0)
             except Exception:  # the service never dies on input
                 _log.exception("datagram_handler_failed", extra={"fields": {"bytes": len(data)}})
-        if n:
-            self.batches += 1
-            if n > self.largest_batch:
-                self.largest_batch = n
 
     async def close(self) -> None:
         if self._loop is not None:

@@ -12,10 +12,12 @@ from protocol import (
     FrameCounterReset,
     FrameReceived,
     FrameReordered,
+    FrameSkipped,
     FramesMissed,
     LineRejected,
     Receiver,
     format_frame,
+    peek_frame_counter,
 )
 
 
@@ -114,3 +116,60 @@ def test_feed_never_raises_and_counts_every_datagram(stream: list[bytes]) -> Non
     s = rx.stats
     assert s.datagrams == len(stream)
     assert s.datagrams == s.frames + s.duplicates + s.reordered + sum(s.rejected.values())
+
+
+def test_skipped_datagrams_keep_the_sequence_without_being_parsed() -> None:
+    rx = Receiver()
+    rx.feed(dg(1))
+    skipped = rx.skip(dg(2, b"3d 1 [1 1.0][garbage\r\n"), now=2.5)  # the bad line is not seen
+    assert skipped == [FrameSkipped(2, len(dg(2, b"3d 1 [1 1.0][garbage\r\n")), 2.5)]
+    assert kinds(rx.feed(dg(3))) == ["FrameReceived"]  # not counted missed: 2 came
+    assert kinds(rx.skip(dg(3))) == ["DuplicateFrame"]
+    assert kinds(rx.skip(dg(2))) == ["FrameReordered"]
+    assert kinds(rx.skip(dg(6))) == ["FramesMissed", "FrameSkipped"]
+    assert rx.latest == 6
+    s = rx.stats
+    assert (s.datagrams, s.frames, s.skipped, s.duplicates, s.reordered, s.missed) == (
+        6,
+        2,
+        2,
+        1,
+        1,
+        2,
+    )
+    assert s.lines_invalid == {}
+    assert rx.stats.as_dict()["skipped"] == 2
+
+
+def test_a_skipped_datagram_without_a_counter_is_still_counted() -> None:
+    rx = Receiver()
+    rx.feed(dg(1))
+    assert rx.skip(b"junk") == [FrameSkipped(None, 4, None)]
+    assert (rx.latest, rx.stats.skipped, rx.stats.datagrams) == (1, 1, 2)
+
+
+def test_peek_frame_counter() -> None:
+    assert peek_frame_counter(b"fr 7\r\n6d 0\r\n") == 7
+    assert peek_frame_counter(b"fr 4294967295") == 4294967295  # no newline at the end
+    assert peek_frame_counter(b"ts 1.0\nfr 12\n") == 12  # not the first line
+    for bad in (
+        b"",
+        b"junk",
+        b"fr\r\n",
+        b"fr x\r\n",
+        b"fr -1\r\n",
+        b"fr 1 2\r\n",
+        b"fr 4294967296\r\n",
+        b"ts 1.0\r\n3d 0\r\n",
+        b"xfr 3\r\n",
+    ):
+        assert peek_frame_counter(bad) is None, bad
+
+
+@given(st.integers(0, (1 << 32) - 1), st.binary(max_size=40))
+def test_peek_agrees_with_the_parser(counter: int, tail: bytes) -> None:
+    data = dg(counter) + tail
+    parsed = Receiver().feed(data)
+    frames = [e.frame.frame for e in parsed if isinstance(e, FrameReceived)]
+    if frames:
+        assert peek_frame_counter(data) == frames[0]
