@@ -35,9 +35,10 @@ MAX_DATAGRAM = 65535
 MAX_BATCH = 256
 """Datagrams read per wake-up at most: then the loop serves its other work (clients) first."""
 BACKLOG_SECONDS = 0.05
-"""A datagram that waited longer than this in the kernel while a newer one waits behind it goes
-to the ``skim`` handler (counted, not parsed): latest-wins would drop it unparsed-or-not, and
-parsing it would only make the service later (10x markers at 10x rate: 0.3 ms each)."""
+"""When the oldest datagram of a wake-up waited longer than this in the kernel, the service is
+behind: every datagram of the wake-up but the newest goes to the ``skim`` handler (counted, not
+parsed). Latest-wins would drop them anyway, and parsing them would only make the service later
+(180 markers: 0.3 ms each)."""
 DatagramHandler = Callable[[bytes, tuple[str, int], float, float], None]
 """``handler(data, (host, port), received_unix_s, received_perf_counter_s)``"""
 
@@ -106,8 +107,8 @@ class UdpReceiver:
     """Receives datagrams and calls ``handler`` for each (on the event loop).
 
     ``clock`` (perf-counter seconds) and ``wall_clock`` (Unix seconds) are injected for tests.
-    ``skim`` (optional) gets, instead of ``handler``, each datagram older than ``backlog``
-    seconds that has a newer one waiting behind it in the same wake-up. ``batches`` counts
+    ``skim`` (optional) gets, instead of ``handler``, all datagrams of a wake-up but the newest
+    when the oldest of them waited longer than ``backlog`` seconds. ``batches`` counts
     wake-ups that read something, ``largest_batch`` the most datagrams one wake-up found waiting,
     ``skimmed`` the datagrams given to ``skim``, ``errors`` socket errors (e.g. ICMP).
     """
@@ -178,11 +179,15 @@ class UdpReceiver:
         n = len(batch)
         self.batches += 1
         self.largest_batch = max(self.largest_batch, n)
-        skim, handler = self.skim, self.handler
-        cutoff = self.clock() - self.backlog
+        handler = self.handler
+        # behind: the oldest waiting datagram is older than the backlog limit. Then all but the
+        # newest are skimmed (latest-wins would drop them anyway); a shorter stall (GC, a slow
+        # tracker step) is worked off in full, so the counters stay exact in normal operation.
+        skim = self.skim if batch[0][3] < self.clock() - self.backlog else None
         for i, (data, addr, wall, t0) in enumerate(batch):
-            call = skim if skim is not None and i < n - 1 and t0 < cutoff else handler
-            if call is skim:
+            call = handler
+            if skim is not None and i < n - 1:
+                call = skim
                 self.skimmed += 1
             try:
                 call(data, addr, wall, t0)

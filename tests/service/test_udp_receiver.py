@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
+from typing import Any
 
 from service.receiver import MAX_BATCH, UdpReceiver, make_udp_socket
 
@@ -96,3 +97,51 @@ async def test_close_stops_reading_and_releases_the_port() -> None:
     await receiver.close()  # twice is fine
     again = make_udp_socket(host, port)  # the port is free again
     again.close()
+
+
+async def blocked_burst(backlog: float, n: int = 40) -> tuple[list[bytes], list[bytes]]:
+    """``n`` datagrams arrive while the loop is blocked for 0.1 s; what went to the handler
+    and what to ``skim``."""
+    full: list[bytes] = []
+    skimmed: list[bytes] = []
+    done = asyncio.Event()
+
+    def on(into: list[bytes]) -> Any:
+        def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
+            into.append(data)
+            if len(full) + len(skimmed) == n:
+                done.set()
+
+        return handler
+
+    receiver = UdpReceiver(
+        make_udp_socket("127.0.0.1", 0), on(full), skim=on(skimmed), backlog=backlog
+    )
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        got: list[tuple[bytes, float]] = []
+        receiver.handler = lambda data, addr, wall, t0: got.append((data, t0))
+        await kernel_stamps_live(receiver, tx, got)
+        receiver.handler = on(full)
+        for k in range(n):
+            tx.sendto(b"fr %d\r\n" % k, receiver.address)
+        time.sleep(0.1)  # noqa: ASYNC251 (the service is behind)
+        await asyncio.wait_for(done.wait(), 5)
+    finally:
+        tx.close()
+        await receiver.close()
+    assert receiver.skimmed == len(skimmed)
+    return full, skimmed
+
+
+async def test_when_behind_all_but_the_newest_datagram_are_skimmed() -> None:
+    full, skimmed = await blocked_burst(backlog=0.02)
+    assert full == [b"fr 39\r\n"]
+    assert skimmed == [b"fr %d\r\n" % k for k in range(39)]
+
+
+async def test_a_stall_shorter_than_the_backlog_limit_is_worked_off_in_full() -> None:
+    full, skimmed = await blocked_burst(backlog=10.0)
+    assert full == [b"fr %d\r\n" % k for k in range(40)]
+    assert skimmed == []
