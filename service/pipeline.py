@@ -39,6 +39,7 @@ from protocol.receiver import (
     FramesMissed,
     LineRejected,
     Receiver,
+    peek_frame_counter,
 )
 from service.logs import RateLimitedLog, get_logger, log_event
 from service.messages import frame_message, frame_to_input
@@ -216,6 +217,9 @@ class Pipeline:
         """Handle one datagram the receiver found behind a newer one after waiting too long:
         counted and sequenced by its ``fr`` counter, recorded, but not parsed or tracked
         (``frames_dropped_total{reason="backlog"}``); never raises on input."""
+        if peek_frame_counter(data) is None:  # no frame (junk): rejecting it is cheap, and exact
+            self.on_datagram(data, addr, received, t0)
+            return
         metrics = self.metrics
         metrics.datagrams_received.inc()
         if not self.allowlist.allows(addr[0]):

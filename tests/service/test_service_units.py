@@ -181,14 +181,15 @@ def test_pipeline_skims_backlog_without_parsing_and_keeps_the_sequence() -> None
     pipe._drain()
     pipe.skim_datagram(make_datagram(2) + b"3d 1 [broken\r\n", addr, 0.0, 0.5)  # not parsed
     pipe.skim_datagram(make_datagram(2), addr, 0.0, 0.5)  # still a duplicate
-    pipe.skim_datagram(b"nonsense", addr, 0.0, 0.5)  # no counter: counted all the same
+    pipe.skim_datagram(b"nonsense", addr, 0.0, 0.5)  # no counter: parsed, counted invalid
     pipe.skim_datagram(make_datagram(3), ("10.9.9.9", 1), 0.0, 0.5)  # allowlist still applies
     pipe.on_datagram(make_datagram(3), addr, 0.0, 1.0)
     pipe._drain()
     assert [m["frame"] for m in published] == [1, 3]  # 3 is not a gap: 2 came, unparsed
     assert pipe.last_datagram == 1.0
     text = metrics.render().decode()
-    assert 'somtrack_frames_dropped_total{reason="backlog"} 2.0' in text
+    assert 'somtrack_frames_dropped_total{reason="backlog"} 1.0' in text
+    assert 'somtrack_datagrams_invalid_total{reason="no_frame_counter"} 1.0' in text
     assert 'somtrack_frames_dropped_total{reason="duplicate"} 1.0' in text
     assert 'reason="missed"' not in text
     assert "somtrack_lines_invalid_total{" not in text
