@@ -101,6 +101,24 @@ class LengthModel:
         self.var[ok] = 0.0
         self.count[ok] = 1.0
 
+    def fill_unmeasured(self, ref: FloatArray, mirror: IntArray) -> None:
+        """Lengths not measured at commit: the left/right twin's if that was, else the
+        reference scaled to this subject (median measured / reference ratio).
+
+        The anthropometric reference is a 1.75 m adult's; a small subject's shank or hand
+        can be 20-25 % off it, beyond the learned tolerance, so that the joint's own marker
+        would never fit when it appears.
+        """
+        self._sigma = None
+        meas = self.count > 0
+        ok = meas & (ref > 0)
+        scale = float(np.median(self.mean[ok] / ref[ok])) if ok.any() else 1.0
+        twin = mirror
+        use_twin = ~meas & meas[twin] & (twin != np.arange(twin.shape[0]))
+        self.mean[use_twin] = self.mean[twin[use_twin]]
+        rest = ~meas & ~use_twin
+        self.mean[rest] = ref[rest] * scale
+
     def learn(self, measured: FloatArray, params: Params, rate_hz: float) -> None:
         """Running mean/variance update with the lengths of this frame (NaN: not measured).
 

@@ -260,7 +260,8 @@ def predict_joints(
         sigma[j] = min(np.sqrt(nz * nz + grow * grow), max(reach[j], nz))
     for j in range(nj):  # after the pass: a child may follow a never-seen parent's old estimate
         if not np.isfinite(seen_t[j]):
-            pred[j, :] = head_pos
+            if not known[j]:  # no offset either (a start pose's guess gives one)
+                pred[j, :] = head_pos
             sigma[j] = reach[j]
     sigma[0] = noise_mm
     return pred, sigma, noise

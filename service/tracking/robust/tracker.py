@@ -91,6 +91,7 @@ class _Subject:
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
+    start_frame: FloatArray = field(default_factory=lambda: np.eye(3))  # its mean-pose frame
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
     last_present: float = -math.inf
     anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
@@ -412,6 +413,7 @@ class RobustTracker:
         base = free.body_frame(head_pos, head_rot, self.skeleton.head_axes, markers, available,
                                self._reach_max)  # fmt: skip
         if base[2, 2] >= UPRIGHT_COS:
+            subj.start_frame = yaw
             return self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
                                          head_dir)  # fmt: skip
         subj.lying = True
@@ -425,6 +427,7 @@ class RobustTracker:
         seen = torso_idx[tor] >= 0
         tpos[tor[seen]] = markers[torso_idx[tor[seen]]]
         frame = free.torso_frame(head_pos, tpos, self.topo.chir_left, self.topo.chir_right, base)
+        subj.start_frame = frame
         return self._free_problem_in(subj, markers, available, head_pos, head_rot, frame,
                                      self._bone_dir @ frame.T)  # fmt: skip
 
@@ -496,9 +499,74 @@ class RobustTracker:
                 & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
             )
             unary[bad] = np.inf
+        self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
+
+    def _wait_if_ambiguous(
+        self,
+        subj: _Subject,
+        cidx: IntArray,
+        cpos: FloatArray,
+        unary: FloatArray,
+        pred: FloatArray,
+        sig: FloatArray,
+        recent: BoolArray,
+        t: float,
+    ) -> None:
+        """A joint without a track adopts a marker only when one marker is plausible for it.
+
+        Without a track (never measured since the start, or unseen for ``lost_after_s``)
+        nothing tells a spare marker next to the joint's own from it: with two or more
+        candidates at a plausible bone length from the parent (measured last frame) and closer
+        to each other than a child bone, those stay unusable (``unary`` +inf, in place) until
+        only one is left.
+        """
+        untracked = t - subj.motion.seen_t > self.params.lost_after_s
+        untracked[0] = False
+        if not untracked.any():
+            return
+        p = self.params
+        par = self.topo.parents
+        bl = subj.bones.mean
+        known = subj.bones.count > 0
+        for j in np.flatnonzero(untracked).tolist():
+            q = int(par[j])
+            if q != 0 and not recent[q]:
+                continue
+            ok = (cidx[j] >= 0) & np.isfinite(unary[j])
+            ok[0] = False
+            if int(np.sum(ok)) < 2:
+                continue
+            d = np.linalg.norm(cpos[j] - pred[q], axis=1)
+            if known[j]:
+                tol = p.bone_floor_rel * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
+                lo, hi = bl[j] - tol, bl[j] + tol
+            else:
+                lo = p.prior_range[0] * bl[j] - p.bone_floor_mm - 3.0 * sig[q]
+                hi = p.prior_range[1] * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
+            fit = ok & (d >= lo) & (d <= hi)
+            if int(np.sum(fit)) < 2:
+                continue
+            # Two such markers closer together than any child bone could be are rivals (a
+            # spare marker by the joint's own); farther apart they may be the joint and its
+            # child (ankle and foot), which the chain's labeling tells apart.
+            kids = self.topo.child_list[self.topo.child_start[j] : self.topo.child_start[j + 1]]
+            gap_min = np.inf
+            for k in kids.tolist():
+                lo_k = (
+                    bl[k] - (p.bone_floor_rel * bl[k] + p.bone_floor_mm)
+                    if known[k]
+                    else p.prior_range[0] * bl[k] - p.bone_floor_mm
+                )
+                gap_min = min(gap_min, lo_k)
+            idx = np.flatnonzero(fit)
+            pts = cpos[j, idx]
+            dd = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+            np.fill_diagonal(dd, np.inf)
+            rival = np.any(dd < gap_min, axis=1)
+            unary[j, idx[rival]] = np.inf
 
     def _finish_tracking(
         self,
@@ -524,6 +592,17 @@ class RobustTracker:
         fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
         fidx = assigned_markers(fprob, fslots)
         fidx[0] = -1
+        # Joints without a track that take markers this frame carry no information about
+        # which of them is which (ankle and foot of a leg coming into view): where the
+        # state-free solve permutes exactly those markers among exactly those joints, it
+        # decides (it has the start pose's bone directions).
+        new = (t - subj.motion.seen_t > p.lost_after_s) & (midx >= 0)
+        new[0] = False
+        if new.sum() >= 2:
+            fa = fidx[new]
+            if np.all(fa >= 0) and set(fa.tolist()) == set(midx[new].tolist()):
+                midx = midx.copy()
+                midx[new] = fa
         agree = (midx >= 0) & (fidx == midx)
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
@@ -697,6 +776,7 @@ class RobustTracker:
     ) -> None:
         m = subj.motion
         subj.bones.commit(lengths)
+        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror)
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
         subj.pairs.commit(
@@ -714,6 +794,14 @@ class RobustTracker:
         both[0] = False
         m.offset[both] = (pos[both] - pos[par[both]]) @ head_rot
         m.known[both] = True
+        # Joints unseen at the start: the start pose's bone (mean pose, in the frame the start
+        # was solved in) as their offset, so that they are predicted where their limb hangs
+        # (the candidates are the markers nearest the prediction) rather than at the head.
+        guess = ~both
+        guess[0] = False
+        bone = (subj.pose - subj.pose[par]) @ subj.start_frame.T  # room
+        m.offset[guess] = bone[guess] @ head_rot
+        m.known[guess] = True
         m.t = t
         subj.streak = np.where(seen, self.params.commit_frames, 0)
         subj.committed = True

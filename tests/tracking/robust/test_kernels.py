@@ -283,3 +283,15 @@ def test_length_learning_matches_reference(seed: int) -> None:
     want = [np.linalg.norm(pos[i] - pos[j]) if i >= 0 and seen[i] and seen[j] else np.nan
             for i, j in zip(ia, ib, strict=True)]  # fmt: skip
     np.testing.assert_allclose(d, want)
+
+
+def test_lengths_unmeasured_at_commit_come_from_the_twin_or_the_subjects_scale() -> None:
+    from service.tracking.robust.bones import LengthModel
+
+    ref = np.array([0.0, 300.0, 300.0, 400.0, 100.0])
+    mirror = np.array([0, 2, 1, 3, 4])  # 1 and 2 are left/right twins
+    model = LengthModel.from_reference(ref)
+    model.commit(np.array([np.nan, 270.0, np.nan, 360.0, np.nan]))
+    model.fill_unmeasured(ref, mirror)
+    np.testing.assert_allclose(model.mean, [0.0, 270.0, 270.0, 360.0, 90.0])
+    np.testing.assert_array_equal(model.count, [0, 1, 0, 1, 0])

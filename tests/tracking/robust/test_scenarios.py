@@ -161,3 +161,21 @@ def test_a_head_body_missing_for_two_seconds_is_carried_by_the_trunk() -> None:
     robust = run("robust", S19, cut, rate)
     assert robust.correct >= 0.99
     assert robust.reinits == 0
+
+
+def test_a_leg_hidden_at_the_start_is_acquired_when_it_appears() -> None:
+    """Joints unseen when the subject starts are predicted where the start pose hangs them."""
+    items, rate = _synth("walk", 5.0)
+    leg = {"l_knee", "l_ankle", "l_foot"}
+    cut = []
+    for f, it in enumerate(items):
+        if f < int(1.0 * rate):
+            ids = it.inputs.marker_ids
+            keep = np.array([it.truth.labels.get(int(m)) not in leg for m in ids], np.bool_)
+            inputs = replace(it.inputs, marker_ids=ids[keep], markers=it.inputs.markers[keep])
+            labels = {m: j for m, j in it.truth.labels.items() if j not in leg}
+            it = Item(inputs, replace(it.truth, labels=labels))
+        cut.append(it)
+    robust = run("robust", S19, cut, rate)
+    assert robust.correct >= 0.99
+    assert robust.longest_wrong <= 3
