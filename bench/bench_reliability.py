@@ -569,9 +569,10 @@ async def overload_bench(log_dir: Path) -> str:
                 rows,
             ),
             "",
-            "Service latency is `latency_ms` (stamped when the event loop reads the datagram); "
-            "end-to-end is UDP send -> client receipt and includes the time a datagram waits in "
-            "the kernel's receive buffer (`rcvbuf`, 4 MiB) while the loop is saturated.",
+            "Service latency is `latency_ms` (from the kernel's arrival stamp of the datagram); "
+            "end-to-end is UDP send -> client receipt. Both include the time a datagram waits in "
+            "the kernel's receive buffer (`rcvbuf`, 4 MiB) while the loop is busy; when it waited "
+            "over 50 ms the service is behind and skims to the newest datagram (`backlog`).",
         ]
     )
 
