@@ -593,16 +593,17 @@ class RobustTracker:
         fidx = assigned_markers(fprob, fslots)
         fidx[0] = -1
         # Joints without a track that take markers this frame carry no information about
-        # which of them is which (ankle and foot of a leg coming into view): where the
-        # state-free solve permutes exactly those markers among exactly those joints, it
-        # decides (it has the start pose's bone directions).
-        new = (t - subj.motion.seen_t > p.lost_after_s) & (midx >= 0)
+        # which marker is which (ankle and foot of a leg coming into view, the tips of two
+        # hands held together): the state-free solve decides for them (it has the start
+        # pose's bone directions and the left/right prior), where that holds each marker once.
+        new = (t - subj.motion.seen_t > p.lost_after_s) & (midx >= 0) & (fidx >= 0)
         new[0] = False
-        if new.sum() >= 2:
-            fa = fidx[new]
-            if np.all(fa >= 0) and set(fa.tolist()) == set(midx[new].tolist()):
-                midx = midx.copy()
-                midx[new] = fa
+        if new.any() and not np.array_equal(fidx[new], midx[new]):
+            cand = midx.copy()
+            cand[new] = fidx[new]
+            held = cand[cand >= 0]
+            if np.unique(held).shape[0] == held.shape[0]:
+                midx = cand
         agree = (midx >= 0) & (fidx == midx)
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
