@@ -88,7 +88,39 @@ class SoakClient:
             self.e2e_ms.setdefault(minute, []).append((now - sent) * 1000)
 
 
-async def soak(minutes: float, rate: float, clients: int, log_dir: Path) -> int:
+def warm_kernel_cache(seconds: float = 3.0) -> float:
+    """Run the default tracker offline over every synthetic scenario (occlusions, ghosts,
+    crowds...), so that numba's on-disk cache holds the rarely used code paths too, as it does
+    on a machine that has been tracking for a while. A path first used mid-soak is otherwise
+    compiled then, and LLVM's memory shows as an RSS step (bug 8). Returns the time it took."""
+    from replay.synth import SCENARIOS
+    from service.messages import frame_to_input
+    from service.tracking.factory import default_kind, make_tracker
+    from service.tracking.skeleton import load_skeleton
+
+    t0 = time.perf_counter()
+    skeleton = load_skeleton("paper-19")
+    for n, name in enumerate(sorted(SCENARIOS)):
+        tracker = make_tracker(default_kind(), skeleton, rate_hz=60.0)
+        for item in synth_items(name, rate=60.0, seed=70 + n, count=int(60 * seconds)):
+            tracker.update(frame_to_input(item.frame))
+    return time.perf_counter() - t0
+
+
+def compiled_since(wall: float) -> list[tuple[float, str]]:
+    """(minutes after ``wall``, kernel) for each numba cache index written since ``wall``."""
+    root = Path(__file__).resolve().parent.parent / "service"
+    out = []
+    for index in root.rglob("__pycache__/*.nbi"):
+        mtime = index.stat().st_mtime
+        if mtime >= wall:
+            out.append(((mtime - wall) / 60, index.name.split("-")[0]))
+    return sorted(out)
+
+
+async def soak(minutes: float, rate: float, clients: int, log_dir: Path, warm: bool = True) -> int:
+    if warm:
+        print(f"soak: numba cache warmed in {warm_kernel_cache():.1f} s", flush=True)
     items = synth_items("walk", rate=rate, seed=61, count=int(rate * 60))
     log_path = log_dir / "soak-service.log"
     svc = ServiceProcess(args=["--log-level", "warning"], log_path=log_path)
@@ -101,6 +133,7 @@ async def soak(minutes: float, rate: float, clients: int, log_dir: Path) -> int:
         streamer = Streamer(items, svc.udp, rate, faults=FAULTS, seed=3, keep=int(rate * 30))
         sending = asyncio.create_task(streamer.run())
         await first_tracking_frame(svc.ws_url, within=60)
+        started = time.time()
         urls = [svc.ws_url] * (clients // 2) + [
             svc.ws_url + "?max_rate_hz=30&joints=head,l_hand,r_hand&unlabeled=0"
         ] * (clients - clients // 2)
@@ -135,7 +168,13 @@ async def soak(minutes: float, rate: float, clients: int, log_dir: Path) -> int:
         for line in log_path.read_text(errors="replace").splitlines()
         if "level=error" in line or "Traceback" in line
     ]
-    return _report(minutes, rate, clients, rows, rss, soakers, streamer, counts, diff, errors, code)
+    code = _report(minutes, rate, clients, rows, rss, soakers, streamer, counts, diff, errors, code)
+    compiled = compiled_since(started)
+    print(
+        f"\nnumba kernels compiled during the soak (cache files written): {len(compiled)}"
+        + "".join(f"\n  minute {m:.1f}: {name}" for m, name in compiled)
+    )
+    return code
 
 
 _HEADER = ["minute", "frames to clients", "service p50/p99 ms", "end-to-end p99 ms", "RSS MB"]
@@ -218,11 +257,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=300.0)
     parser.add_argument("--clients", type=int, default=20)
+    parser.add_argument(
+        "--cold",
+        action="store_true",
+        help="do not warm numba's cache first (rare tracker paths then compile mid-soak)",
+    )
     args = parser.parse_args(argv)
     log_dir = Path(tempfile.mkdtemp(prefix="somtrack-soak-"))
     print(f"soak: logs in {log_dir}", flush=True)
     with contextlib.suppress(KeyboardInterrupt):
-        return asyncio.run(soak(args.minutes, args.rate, args.clients, log_dir))
+        return asyncio.run(soak(args.minutes, args.rate, args.clients, log_dir, not args.cold))
     return 130
 
 

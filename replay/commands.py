@@ -15,12 +15,13 @@ import os
 import signal
 import socket
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from replay.faults import FaultSpec, FaultSpecError, parse_faults
-from replay.sources import Source, SourceError, open_source
-from replay.synth import SCENARIOS
 from service.cli import UsageError
+
+if TYPE_CHECKING:  # the sources (numpy, ezc3d) load when a command runs: `somtrack --help` is quick
+    from replay.sources import Source
 
 REPLAY_HELP = """\
 Emulate an ART DTrack controller: stream SOURCE as DTrack UDP datagrams (one per frame) and
@@ -182,6 +183,8 @@ def parse_address(text: str, what: str = "--to") -> tuple[str, int]:
 
 def _open(spec: str, args: argparse.Namespace, *, loop: bool) -> Source:
     """``spec`` opened with the shared source options of ``args``. Raises UsageError."""
+    from replay.sources import SourceError, open_source
+
     if args.rate is not None and not args.rate > 0:
         raise UsageError(f"--rate must be > 0 Hz, got {args.rate:g}")
     if args.duration is not None and not args.duration > 0:
@@ -201,6 +204,8 @@ def _open(spec: str, args: argparse.Namespace, *, loop: bool) -> Source:
 
 
 def list_scenarios() -> str:
+    from replay.synth import SCENARIOS
+
     width = max(map(len, SCENARIOS))
     return "\n".join(f"synth:{name:<{width}}  {text}" for name, text in SCENARIOS.items())
 
