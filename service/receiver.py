@@ -180,10 +180,12 @@ class UdpReceiver:
         self.batches += 1
         self.largest_batch = max(self.largest_batch, n)
         handler = self.handler
-        # behind: the oldest waiting datagram is older than the backlog limit. Then all but the
-        # newest are skimmed (latest-wins would drop them anyway); a shorter stall (GC, a slow
-        # tracker step) is worked off in full, so the counters stay exact in normal operation.
-        skim = self.skim if batch[0][3] < self.clock() - self.backlog else None
+        # behind: the oldest waiting datagram is older than the backlog limit (or, where the
+        # kernel does not stamp arrivals, a full batch was waiting). Then all but the newest are
+        # skimmed (latest-wins would drop them anyway); a shorter stall (GC, a slow tracker
+        # step) is worked off in full, so the counters stay exact in normal operation.
+        behind = n == MAX_BATCH or batch[0][3] < self.clock() - self.backlog
+        skim = self.skim if behind else None
         for i, (data, addr, wall, t0) in enumerate(batch):
             call = handler
             if skim is not None and i < n - 1:

@@ -8,16 +8,19 @@ import socket
 import time
 from typing import Any
 
+import pytest
+
 from service.receiver import MAX_BATCH, UdpReceiver, make_udp_socket
 
 
 async def kernel_stamps_live(
     receiver: UdpReceiver, tx: socket.socket, got: list[tuple[bytes, float]]
-) -> None:
+) -> bool:
     """Wait until the kernel stamps arrivals: Linux turns timestamping on a moment after the
-    first socket asks (deferred work), and stamps at the read until then. Empties ``got``."""
+    first socket asks (deferred work), and stamps at the read until then. Empties ``got``.
+    False where the kernel never stamps (then receipt times are read times)."""
     deadline = time.perf_counter() + 5
-    while time.perf_counter() < deadline:
+    while receiver._stamped and time.perf_counter() < deadline:
         got.clear()
         tx.sendto(b"probe", receiver.address)
         time.sleep(0.01)  # noqa: ASYNC251 (the probe must wait in the kernel)
@@ -25,8 +28,12 @@ async def kernel_stamps_live(
         await asyncio.sleep(0.02)
         if got and got[0][1] < resumed:
             got.clear()
-            return
-    raise AssertionError("the kernel never stamped a datagram")
+            return True
+    got.clear()
+    return False
+
+
+NO_STAMPS = "this kernel does not stamp datagram arrivals (SO_TIMESTAMPNS)"
 
 
 async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order() -> None:
@@ -43,7 +50,7 @@ async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order(
     await receiver.start()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
-        await kernel_stamps_live(receiver, tx, got)
+        stamped = await kernel_stamps_live(receiver, tx, got)
         before = receiver.batches
         # the loop is blocked (as by a burst of client work) while all n datagrams arrive
         for k in range(n):
@@ -60,6 +67,8 @@ async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order(
     assert receiver.batches - before == 2
     # the receipt time is the kernel's arrival time, not the (later) read: latency_ms then
     # includes the time a datagram waited in the kernel buffer
+    if not stamped:
+        pytest.skip(NO_STAMPS)
     late = [(k, t0 - unblocked) for k, (_, t0) in enumerate(got) if t0 >= unblocked]
     assert not late
     assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
@@ -87,6 +96,32 @@ async def test_handler_errors_are_logged_and_the_next_datagram_still_arrives() -
         tx.close()
         await receiver.close()
     assert got == [b"a", b"b"]
+
+
+async def test_a_full_batch_counts_as_behind_even_without_kernel_stamps() -> None:
+    full: list[bytes] = []
+    skimmed: list[bytes] = []
+    receiver = UdpReceiver(
+        make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20),
+        lambda data, addr, wall, t0: full.append(data),
+        skim=lambda data, addr, wall, t0: skimmed.append(data),
+        backlog=3600.0,  # never by age
+    )
+    receiver._stamped = False  # as on a kernel without SO_TIMESTAMPNS
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for k in range(MAX_BATCH + 10):
+            tx.sendto(b"fr %d\r\n" % k, receiver.address)
+        deadline = time.perf_counter() + 5
+        while len(full) + len(skimmed) < MAX_BATCH + 10 and time.perf_counter() < deadline:  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+    finally:
+        tx.close()
+        await receiver.close()
+    # the first wake-up found a full batch: all but its newest skimmed; the rest read in full
+    assert skimmed == [b"fr %d\r\n" % k for k in range(MAX_BATCH - 1)]
+    assert full == [b"fr %d\r\n" % k for k in range(MAX_BATCH - 1, MAX_BATCH + 10)]
 
 
 async def test_close_stops_reading_and_releases_the_port() -> None:
@@ -122,7 +157,8 @@ async def blocked_burst(backlog: float, n: int = 40) -> tuple[list[bytes], list[
     try:
         got: list[tuple[bytes, float]] = []
         receiver.handler = lambda data, addr, wall, t0: got.append((data, t0))
-        await kernel_stamps_live(receiver, tx, got)
+        if not await kernel_stamps_live(receiver, tx, got):
+            pytest.skip(NO_STAMPS)
         receiver.handler = on(full)
         for k in range(n):
             tx.sendto(b"fr %d\r\n" % k, receiver.address)
