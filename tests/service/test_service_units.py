@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from typing import Any
 
 import pytest
 from svc_helpers import FakeTracker, make_datagram, service_settings, validate
@@ -137,7 +138,9 @@ def test_sinks_missing_module_is_a_clear_error(monkeypatch) -> None:
     assert build_sinks(service_settings()) == []
 
 
-def test_pipeline_inline_counts_and_drops_stale_frames() -> None:
+def inline_pipeline(**options: Any) -> tuple[Pipeline, Metrics, list[dict]]:
+    """A Pipeline with a FakeTracker, no thread and no loop (``_drain()`` tracks), publishing
+    into the returned list."""
     skeleton = load_skeleton("paper-19")
     published: list[dict] = []
     metrics = Metrics()
@@ -147,8 +150,13 @@ def test_pipeline_inline_counts_and_drops_stale_frames() -> None:
         metrics,
         lambda message, encoded: published.append(message),
         threaded=False,
-        heads=[2],
+        **options,
     )
+    return pipe, metrics, published
+
+
+def test_pipeline_inline_counts_and_drops_stale_frames() -> None:
+    pipe, metrics, published = inline_pipeline(heads=[2])
     addr = ("127.0.0.1", 1)
     for fr in (1, 2, 3):  # no loop: nothing drains, so 1 and 2 go stale
         pipe.on_datagram(make_datagram(fr, bodies=(1, 2)), addr, 0.0, 0.0)
@@ -165,17 +173,7 @@ def test_pipeline_inline_counts_and_drops_stale_frames() -> None:
 
 
 def test_pipeline_skims_backlog_without_parsing_and_keeps_the_sequence() -> None:
-    skeleton = load_skeleton("paper-19")
-    published: list[dict] = []
-    metrics = Metrics()
-    pipe = Pipeline(
-        FakeTracker(skeleton),
-        skeleton,
-        metrics,
-        lambda message, encoded: published.append(message),
-        threaded=False,
-        allowlist=Allowlist(["127.0.0.0/8"]),
-    )
+    pipe, metrics, published = inline_pipeline(allowlist=Allowlist(["127.0.0.0/8"]))
     addr = ("127.0.0.1", 1)
     pipe.on_datagram(make_datagram(1), addr, 0.0, 0.0)
     pipe._drain()
