@@ -499,7 +499,8 @@ class RobustTracker:
                 & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
             )
             unary[bad] = np.inf
-        self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
+        if subj.motion.seen_t.min() < t - p.lost_after_s:  # some joint without a track
+            self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
@@ -523,7 +524,7 @@ class RobustTracker:
         to each other than a child bone, those stay unusable (``unary`` +inf, in place) until
         only one is left.
         """
-        untracked = t - subj.motion.seen_t > self.params.lost_after_s
+        untracked = subj.motion.seen_t < t - self.params.lost_after_s
         untracked[0] = False
         if not untracked.any():
             return
@@ -596,7 +597,7 @@ class RobustTracker:
         # which marker is which (ankle and foot of a leg coming into view, the tips of two
         # hands held together): the state-free solve decides for them (it has the start
         # pose's bone directions and the left/right prior), where that holds each marker once.
-        new = (t - subj.motion.seen_t > p.lost_after_s) & (midx >= 0) & (fidx >= 0)
+        new = (subj.motion.seen_t < t - p.lost_after_s) & (midx >= 0) & (fidx >= 0)
         new[0] = False
         if new.any() and not np.array_equal(fidx[new], midx[new]):
             cand = midx.copy()
