@@ -81,6 +81,7 @@ class _Subject:
     motion: MotionModel
     bones: LengthModel
     pairs: LengthModel
+    skips: LengthModel  # (J,) distance of each joint to its grandparent (0: none / unknown)
     pose: FloatArray  # (J, 3) mm mean offsets from the head in the yaw frame
     committed: bool = False
     stable: int = 0
@@ -129,6 +130,8 @@ class RobustTracker:
         self._prior_sig = free.prior_sigma(self._mean_pose, self.topo, self._bone_ref)
         self._bone_dir = free.bone_directions(self._mean_pose, self.topo)
         self._no_dir = np.zeros_like(self._bone_dir)
+        par = self.topo.parents
+        self._gp = np.where(par > 0, par[np.maximum(par, 0)], -1).astype(np.int64)
         self._reach_max = float(np.max(free.reach(self.topo, self._bone_ref)))
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
@@ -366,6 +369,7 @@ class RobustTracker:
             motion=MotionModel.empty(nj),
             bones=LengthModel.from_reference(self._bone_ref),
             pairs=LengthModel.from_reference(self._pair_ref),
+            skips=LengthModel.from_reference(np.zeros(nj)),
             pose=self._mean_pose.copy(),
             streak=np.zeros(nj, np.int64),
         )
@@ -505,6 +509,46 @@ class RobustTracker:
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
 
+    def _bridge(
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, head_pos: FloatArray
+    ) -> IntArray:
+        """A marker returning to an occluded joint whose occluded child fits it better.
+
+        When a joint and its child were both unseen last frame and one marker comes back, the
+        exact solve gives it to the joint nearer the root (a marker whose parent is unseen pays
+        the floating dangle twice). Measured from the grandparent, the marker is the child's
+        where its distance fits the learned grandparent-to-child distance (knee to foot) better
+        than the joint's bone (knee to ankle): then it is moved to the child.
+        """
+        m = subj.motion
+        prev = m.seen_t >= m.t
+        cand = (midx >= 0) & ~prev
+        cand[0] = False
+        if not cand.any():
+            return midx
+        p = self.params
+        tp = self.topo
+        bl, bs = subj.bones.mean, subj.bones.sigma(p)
+        sl, ss = subj.skips.mean, subj.skips.sigma(p)
+        out = midx
+        for j in np.flatnonzero(cand).tolist():
+            q = int(tp.parents[j])
+            if q != 0 and out[q] < 0:
+                continue
+            anchor = head_pos if q == 0 else markers[out[q]]
+            d = float(np.linalg.norm(markers[out[j]] - anchor))
+            cj = min(0.5 * ((d - bl[j]) / bs[j]) ** 2, p.pair_cap)
+            for k in tp.child_list[tp.child_start[j] : tp.child_start[j + 1]].tolist():
+                if out[k] >= 0 or prev[k] or subj.skips.count[k] == 0:
+                    continue
+                ck = min(0.5 * ((d - sl[k]) / ss[k]) ** 2, p.pair_cap)
+                if ck < cj:
+                    out = out.copy()
+                    out[k] = out[j]
+                    out[j] = -1
+                    break
+        return out
+
     def _wait_if_ambiguous(
         self,
         subj: _Subject,
@@ -605,6 +649,8 @@ class RobustTracker:
             held = cand[cand >= 0]
             if np.unique(held).shape[0] == held.shape[0]:
                 midx = cand
+        # A marker returning to an occluded joint and its occluded child: whose is it?
+        midx = self._bridge(subj, midx, markers, head_pos)
         agree = (midx >= 0) & (fidx == midx)
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
@@ -699,6 +745,7 @@ class RobustTracker:
         t = self.topo
         subj.bones.learn(distances(meas, seen, self._joint_idx, t.parents), self.params, self.rate)
         subj.pairs.learn(distances(meas, seen, t.pair_a, t.pair_b), self.params, self.rate)
+        subj.skips.learn(distances(meas, seen, self._gp, self._joint_idx), self.params, self.rate)
 
     def _finish_free(
         self,
@@ -781,6 +828,7 @@ class RobustTracker:
         subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror)
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
+        subj.skips.commit(distances(pos, seen, self._gp, self._joint_idx))
         subj.pairs.commit(
             np.where(pb, np.linalg.norm(pos[t_.pair_a] - pos[t_.pair_b], axis=1), np.nan)
         )

@@ -120,3 +120,35 @@ def test_lost_frames_and_a_pause_widen_the_prediction_step(gap: str, nominal: bo
         kept = [it for k, it in enumerate(items) if k < 60 or k % 7]
     acc = _accuracy(RobustTracker(S19, rate_hz=rate if nominal else None), kept)
     assert min(acc[10:]) >= 0.95, [round(a, 2) for a in acc if a < 0.95][:10]
+
+
+def test_a_returning_distal_marker_goes_to_the_child_it_fits() -> None:
+    """Ankle and foot both occluded, the foot marker comes back first and the solve gave it to
+    the ankle: measured from the knee it fits the learned knee-to-foot distance, not the shank."""
+    skel = load_skeleton("paper-19")
+    items, rate = source_items("synth:walk", seconds=2.0, seed=1)
+    tracker = make_tracker("robust", skel, rate_hz=rate)
+    for it in items[:60]:
+        tracker.update(it.inputs)
+    subj = next(iter(tracker._subjects.values()))
+    assert subj.committed
+    assert subj.skips.count[skel.joints.index("l_foot")] > 0
+    it = items[60]
+    res = tracker.update(it.inputs)
+    midx = res.subjects[0].marker_index.copy()
+    knee, ankle, foot = (skel.joints.index(n) for n in ("l_knee", "l_ankle", "l_foot"))
+    foot_marker = int(midx[foot])
+    assert foot_marker >= 0
+    assert midx[knee] >= 0
+    subj.motion.seen_t[[ankle, foot]] = subj.motion.t - 0.2  # both unseen last frame
+    wrong = midx.copy()
+    wrong[ankle], wrong[foot] = foot_marker, -1
+    markers = np.asarray(it.inputs.markers, dtype=np.float64)
+    head = np.asarray(it.inputs.body_positions, dtype=np.float64)[0]
+    fixed = tracker._bridge(subj, wrong, markers, head)
+    assert fixed[foot] == foot_marker
+    assert fixed[ankle] == -1
+    # the ankle's own marker stays the ankle's
+    right = midx.copy()
+    right[foot] = -1
+    assert np.array_equal(tracker._bridge(subj, right, markers, head), right)
