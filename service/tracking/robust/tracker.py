@@ -521,27 +521,31 @@ class RobustTracker:
         than the joint's bone (knee to ankle): then it is moved to the child.
         """
         m = subj.motion
-        prev = m.seen_t >= m.t
-        cand = (midx >= 0) & ~prev
+        unseen = m.seen_t < m.t  # not measured in the last frame processed
+        cand = (midx >= 0) & unseen
         cand[0] = False
         if not cand.any():
             return midx
         p = self.params
         tp = self.topo
-        bl, bs = subj.bones.mean, subj.bones.sigma(p)
-        sl, ss = subj.skips.mean, subj.skips.sigma(p)
         out = midx
         for j in np.flatnonzero(cand).tolist():
             q = int(tp.parents[j])
             if q != 0 and out[q] < 0:
                 continue
+            kids = [
+                k
+                for k in tp.child_list[tp.child_start[j] : tp.child_start[j + 1]].tolist()
+                if out[k] < 0 and unseen[k] and subj.skips.count[k] > 0
+            ]
+            if not kids:
+                continue
             anchor = head_pos if q == 0 else markers[out[q]]
             d = float(np.linalg.norm(markers[out[j]] - anchor))
-            cj = min(0.5 * ((d - bl[j]) / bs[j]) ** 2, p.pair_cap)
-            for k in tp.child_list[tp.child_start[j] : tp.child_start[j + 1]].tolist():
-                if out[k] >= 0 or prev[k] or subj.skips.count[k] == 0:
-                    continue
-                ck = min(0.5 * ((d - sl[k]) / ss[k]) ** 2, p.pair_cap)
+            bs, ss = subj.bones.sigma(p), subj.skips.sigma(p)
+            cj = min(0.5 * ((d - subj.bones.mean[j]) / bs[j]) ** 2, p.pair_cap)
+            for k in kids:
+                ck = min(0.5 * ((d - subj.skips.mean[k]) / ss[k]) ** 2, p.pair_cap)
                 if ck < cj:
                     out = out.copy()
                     out[k] = out[j]
@@ -572,18 +576,19 @@ class RobustTracker:
         untracked[0] = False
         if not untracked.any():
             return
-        p = self.params
         par = self.topo.parents
+        untracked &= recent[np.maximum(par, 0)] | (par == 0)
+        usable = (cidx >= 0) & np.isfinite(unary)
+        usable[:, 0] = False
+        many = untracked & (usable.sum(axis=1) >= 2)
+        if not many.any():
+            return
+        p = self.params
         bl = subj.bones.mean
         known = subj.bones.count > 0
-        for j in np.flatnonzero(untracked).tolist():
+        for j in np.flatnonzero(many).tolist():
             q = int(par[j])
-            if q != 0 and not recent[q]:
-                continue
-            ok = (cidx[j] >= 0) & np.isfinite(unary[j])
-            ok[0] = False
-            if int(np.sum(ok)) < 2:
-                continue
+            ok = usable[j]
             d = np.linalg.norm(cpos[j] - pred[q], axis=1)
             if known[j]:
                 tol = p.bone_floor_rel * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
