@@ -8,6 +8,7 @@ line on stderr with exit code 2; they never show a traceback.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 from collections.abc import Sequence
@@ -41,8 +42,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    # Start-up (imports, building the parser) makes long-lived objects only, so collecting
+    # meanwhile is wasted work; `serve` keeps the collector off until it has tracked once
+    # (service.commands._settle_gc: a restart is back sooner), every other command gets it back
+    # right after parsing.
+    gc.disable()
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    finally:
+        gc.enable()
+    if getattr(args, "settles_gc", False):
+        gc.disable()
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()

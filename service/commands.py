@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import importlib
 import signal
 import socket
@@ -79,7 +80,7 @@ def register(subparsers: Any) -> None:
         "Settings: defaults < --config TOML < SOMTRACK_* env < flags.",
     )
     add_settings_arguments(serve)
-    serve.set_defaults(func=run_serve)
+    serve.set_defaults(func=run_serve, settles_gc=True)
 
     record = subparsers.add_parser("record", help="capture live DTrack datagrams unchanged")
     record.add_argument("out", metavar="OUT.dtrack", type=Path)
@@ -161,18 +162,52 @@ async def _start(service: Any) -> None:
         raise _usage_error(f"cannot start: {exc}") from None
 
 
+GC_SETTLE_SECONDS = 10.0
+"""The garbage collector is back on after the first tracked frame, or after this long."""
+
+
+async def _settle_gc(service: Any) -> None:
+    """Turn the garbage collector back on once the tracker has run once (its first update loads
+    the compiled code) or after GC_SETTLE_SECONDS, and freeze what start-up allocated.
+
+    Start-up makes about a million long-lived objects (imports, numba's registries), none of
+    them garbage: collecting while they are made cost ~0.15 s of the ~1.3 s to the first tracked
+    frame (a kill -9 restart, README reliability). Frozen, later collections skip them too.
+    """
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + GC_SETTLE_SECONDS
+    try:
+        # a counter the tracker thread bumps; polling it needs no hook in the pipeline
+        while service.pipeline.frames_tracked == 0 and loop.time() < deadline:  # noqa: ASYNC110
+            await asyncio.sleep(0.02)
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
 def run_serve(args: argparse.Namespace) -> int:
-    settings = settings_from_args(args)
-    configure_logging(settings.log_level, settings.log_format)
-    service = _build_service(settings)
+    gc.disable()  # (service.cli did already) until the service has tracked once: _settle_gc
+    try:
+        settings = settings_from_args(args)
+        configure_logging(settings.log_level, settings.log_format)
+        service = _build_service(settings)
+    except BaseException:
+        gc.enable()
+        raise
 
     async def main(stop: asyncio.Event) -> int:
-        await _start(service)
+        settle = asyncio.create_task(_settle_gc(service), name="gc-settle")
         try:
-            await stop.wait()
-            log_event(_log, "shutdown_requested")
+            await _start(service)
+            try:
+                await stop.wait()
+                log_event(_log, "shutdown_requested")
+            finally:
+                await service.close()
         finally:
-            await service.close()
+            settle.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await settle
         return 0
 
     return run_until_signal(main)

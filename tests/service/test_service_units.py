@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import threading
@@ -288,3 +289,24 @@ def test_a_message_that_cannot_be_encoded_is_dropped_without_resetting_the_track
     assert published == []
     assert tracker.resets == 0
     assert 'somtrack_frames_dropped_total{reason="message_error"} 1.0' in metrics.render().decode()
+
+
+async def test_serve_turns_the_garbage_collector_back_on_after_the_first_tracked_frame() -> None:
+    import gc
+    import types
+
+    from service.commands import _settle_gc
+
+    service = types.SimpleNamespace(pipeline=types.SimpleNamespace(frames_tracked=0))
+    gc.disable()
+    try:
+        settle = asyncio.create_task(_settle_gc(service))
+        await asyncio.sleep(0.1)
+        assert not gc.isenabled()  # nothing tracked yet: start-up is still going on
+        service.pipeline.frames_tracked = 1
+        await asyncio.wait_for(settle, 2)
+        assert gc.isenabled()
+        assert gc.get_freeze_count() > 0  # start-up's objects are left out of later collections
+    finally:
+        gc.unfreeze()
+        gc.enable()
