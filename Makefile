@@ -10,6 +10,9 @@ $(STAMP): requirements.lock pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --require-hashes -r requirements.lock
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@# byte-compile our packages as pip does for installed ones: with PYTHONDONTWRITEBYTECODE set
+	@# every start would compile them again (0.14 s of a restart)
+	$(BIN)/python -m compileall -q protocol replay service
 	@touch $(STAMP)
 
 venv: $(STAMP)

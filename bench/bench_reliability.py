@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import compileall
 import contextlib
 import json
 import multiprocessing
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.reliability_kit import (
+    ROOT,
     Collector,
     Counts,
     Expected,
@@ -582,6 +584,10 @@ async def overload_bench(log_dir: Path) -> str:
 
 async def restart_bench(log_dir: Path) -> str:
     cycles = int(_scale(5, 2))
+    # as installed (pip, the Docker image, `make venv`): byte-compiled. A checkout edited since,
+    # with PYTHONDONTWRITEBYTECODE set, would compile ~50 modules on every start instead.
+    for package in ("protocol", "replay", "service"):
+        compileall.compile_dir(ROOT / package, quiet=1)
     items = synth_items("walk", rate=NOMINAL_HZ, seed=51, count=int(NOMINAL_HZ * 10))
     first = ServiceProcess(log_path=log_dir / "restart-0.log")
     first.start()
