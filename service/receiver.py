@@ -25,6 +25,7 @@ import socket
 import struct
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -39,6 +40,14 @@ BACKLOG_SECONDS = 0.05
 behind: every datagram of the wake-up but the newest goes to the ``skim`` handler (counted, not
 parsed). Latest-wins would drop them anyway, and parsing them would only make the service later
 (180 markers: 0.3 ms each)."""
+PARSE_SHARE = 0.5
+"""Also behind: handling one datagram in full takes more than this share of the source's frame
+period. The rest of the loop's time is the clients' and the tracker's."""
+ARRIVALS = 256
+"""Arrivals over which the source's frame period is measured (a catch-up burst of a late
+sender does not make it look fast)."""
+COST_SMOOTHING = 0.05
+"""Weight of the newest datagram in the handler's smoothed cost and size."""
 DatagramHandler = Callable[[bytes, tuple[str, int], float, float], None]
 """``handler(data, (host, port), received_unix_s, received_perf_counter_s)``"""
 
@@ -108,7 +117,7 @@ class UdpReceiver:
 
     ``clock`` (perf-counter seconds) and ``wall_clock`` (Unix seconds) are injected for tests.
     ``skim`` (optional) gets, instead of ``handler``, all datagrams of a wake-up but the newest
-    when the oldest of them waited longer than ``backlog`` seconds. ``batches`` counts
+    when the service is behind (:meth:`_behind`). ``batches`` counts
     wake-ups that read something, ``largest_batch`` the most datagrams one wake-up found waiting,
     ``skimmed`` the datagrams given to ``skim``, ``errors`` socket errors (e.g. ICMP).
     """
@@ -133,6 +142,10 @@ class UdpReceiver:
         self.largest_batch = 0
         self.skimmed = 0
         self.errors = 0
+        self.cost_per_byte = 0.0  # CPU s per byte the handler takes on a full datagram (smoothed)
+        self._cost = 0.0  # smoothed CPU s per handled datagram
+        self._bytes = 0.0  # smoothed bytes per handled datagram
+        self._arrivals: deque[float] = deque(maxlen=ARRIVALS)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stamped = _enable_kernel_timestamps(sock) and clock is time.perf_counter
 
@@ -150,6 +163,7 @@ class UdpReceiver:
     def _read(self) -> list[tuple[bytes, Any, float, float]]:
         """Up to MAX_BATCH waiting datagrams: (data, addr, received Unix s, received perf s)."""
         sock, clock, wall, stamped = self.sock, self.clock, self.wall_clock, self._stamped
+        arrivals = self._arrivals
         batch: list[tuple[bytes, Any, float, float]] = []
         while len(batch) < MAX_BATCH:
             try:
@@ -167,9 +181,9 @@ class UdpReceiver:
             now, now_wall = clock(), wall()
             kernel = _kernel_time(anc)
             if kernel is not None and 0.0 <= now_wall - kernel < 60.0:
-                batch.append((data, addr, kernel, now - (now_wall - kernel)))
-            else:
-                batch.append((data, addr, now_wall, now))
+                now_wall, now = kernel, now - (now_wall - kernel)
+            batch.append((data, addr, now_wall, now))
+            arrivals.append(now)
         return batch
 
     def _drain(self) -> None:
@@ -180,21 +194,45 @@ class UdpReceiver:
         self.batches += 1
         self.largest_batch = max(self.largest_batch, n)
         handler = self.handler
-        # behind: the oldest waiting datagram is older than the backlog limit (or, where the
-        # kernel does not stamp arrivals, a full batch was waiting). Then all but the newest are
-        # skimmed (latest-wins would drop them anyway); a shorter stall (GC, a slow tracker
-        # step) is worked off in full, so the counters stay exact in normal operation.
-        behind = n == MAX_BATCH or batch[0][3] < self.clock() - self.backlog
-        skim = self.skim if behind else None
+        cpu = time.thread_time  # not the wall clock: waits for the GIL are not handling cost
+        skim = self.skim if self.skim is not None and self._behind(batch) else None
         for i, (data, addr, wall, t0) in enumerate(batch):
-            call = handler
             if skim is not None and i < n - 1:
-                call = skim
                 self.skimmed += 1
+                call = skim
+            else:
+                call = handler
+            start = cpu()
             try:
                 call(data, addr, wall, t0)
             except Exception:  # the service never dies on input
                 _log.exception("datagram_handler_failed", extra={"fields": {"bytes": len(data)}})
+            if call is handler:  # cost per byte as a ratio of smoothed sums: small datagrams'
+                # fixed costs do not inflate it (a mean of per-byte ratios would)
+                self._cost += COST_SMOOTHING * (cpu() - start - self._cost)
+                self._bytes += COST_SMOOTHING * (len(data) - self._bytes)
+                self.cost_per_byte = self._cost / self._bytes if self._bytes > 0 else 0.0
+
+    def _behind(self, batch: list[tuple[bytes, Any, float, float]]) -> bool:
+        """Whether to skim all of ``batch`` but its newest datagram.
+
+        Behind means: the oldest datagram waited longer than ``backlog`` (or, where the kernel
+        gives no arrival stamps, a full batch was waiting), or handling a datagram in full
+        takes more than PARSE_SHARE of the source's frame period (the cost per byte measured so
+        far, the period over the last ARRIVALS arrivals), so that parsing every one cannot keep
+        up and leaves the clients and the tracker no time. A short stall (GC, a slow tracker
+        step) with frames of ordinary size is worked off in full, and the counters stay exact
+        in normal operation.
+        """
+        n = len(batch)
+        if n == MAX_BATCH or batch[0][3] < self.clock() - self.backlog:
+            return True
+        arrivals = self._arrivals
+        if n < 2 or len(arrivals) < ARRIVALS:
+            return False
+        period = (arrivals[-1] - arrivals[0]) / (len(arrivals) - 1)
+        older = sum(len(item[0]) for item in batch[:-1]) / (n - 1)
+        return older * self.cost_per_byte > PARSE_SHARE * period
 
     async def close(self) -> None:
         if self._loop is not None:

@@ -73,8 +73,8 @@ async def test_live_service_counts_every_rejected_datagram_once(live_service) ->
         for k, data in enumerate(inputs):
             sock.sendto(data, svc.udp_address)
             shadow.feed(data)
-            if k % 50 == 49:
-                await asyncio.sleep(0.005)  # stay well inside the socket buffer
+            if k % 5 == 4:  # ~1 kHz, a DTrack rate: far faster, the service would be behind
+                await asyncio.sleep(0.005)  # and skim to the newest datagram, unparsed (backlog)
         counts = await settle(svc.web.url, len(inputs))
         assert mismatches(Expected.from_receiver(shadow), counts) == []
         assert counts.invalid_total == sum(shadow.stats.rejected.values()) > 300

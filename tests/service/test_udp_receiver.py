@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from service.receiver import MAX_BATCH, UdpReceiver, make_udp_socket
+from service.receiver import ARRIVALS, MAX_BATCH, UdpReceiver, make_udp_socket
 
 
 async def kernel_stamps_live(
@@ -181,3 +181,45 @@ async def test_a_stall_shorter_than_the_backlog_limit_is_worked_off_in_full() ->
     full, skimmed = await blocked_burst(backlog=10.0)
     assert full == [b"fr %d\r\n" % k for k in range(40)]
     assert skimmed == []
+
+
+async def burst_after(cost_per_byte: float, period: float) -> tuple[list[bytes], list[bytes]]:
+    """Three datagrams in one wake-up, the receiver having measured ``cost_per_byte`` for its
+    handler and a source ``period`` (s) over the last ARRIVALS arrivals."""
+    full: list[bytes] = []
+    skimmed: list[bytes] = []
+    receiver = UdpReceiver(
+        make_udp_socket("127.0.0.1", 0),
+        lambda data, addr, wall, t0: full.append(data),
+        skim=lambda data, addr, wall, t0: skimmed.append(data),
+        backlog=3600.0,  # never by age
+    )
+    receiver.cost_per_byte = cost_per_byte
+    now = time.perf_counter()
+    receiver._arrivals.extend(now - (ARRIVALS - k) * period for k in range(ARRIVALS))
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for k in range(3):
+            tx.sendto(b"fr %d\r\n" % k + b"x" * 993, receiver.address)  # 1000 bytes
+        deadline = time.perf_counter() + 5
+        while len(full) + len(skimmed) < 3 and time.perf_counter() < deadline:  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+    finally:
+        tx.close()
+        await receiver.close()
+    return full, skimmed
+
+
+async def test_frames_too_costly_for_the_source_rate_are_skimmed_to_the_newest() -> None:
+    # 1000 bytes at 1 us/byte = 1 ms to handle one, the source sends one every 1 ms: parsing
+    # all would take the whole loop (PARSE_SHARE of the period is the limit)
+    full, skimmed = await burst_after(cost_per_byte=1e-6, period=1e-3)
+    assert [d[:5] for d in skimmed] == [b"fr 0\r", b"fr 1\r"]
+    assert [d[:5] for d in full] == [b"fr 2\r"]
+
+
+async def test_frames_cheap_for_the_source_rate_are_all_handled() -> None:
+    full, skimmed = await burst_after(cost_per_byte=1e-8, period=1e-3)  # 10 us of 1 ms
+    assert skimmed == []
+    assert [d[:5] for d in full] == [b"fr 0\r", b"fr 1\r", b"fr 2\r"]
