@@ -241,7 +241,11 @@ async def _stop_detection(svc: ServiceProcess, items: Sequence[Any]) -> float:
 # -- 2. fuzzing ----------------------------------------------------------------------------
 
 
-async def live_fuzz(log_dir: Path, n: int) -> list[Any]:
+async def live_fuzz(log_dir: Path, n: int, *, flood: bool = False) -> list[Any]:
+    """``n`` mutated datagrams into a live service. Paced at ~1 kHz (a DTrack rate): /metrics
+    must equal a shadow receiver exactly. ``flood``: as fast as the socket buffer allows, so
+    that the service is behind and skims (counted ``backlog``, unparsed): then every datagram
+    must still be counted exactly once, in some bucket."""
     import numpy as np
 
     from bench.fuzz_campaign import mutate, real_datagrams
@@ -250,8 +254,9 @@ async def live_fuzz(log_dir: Path, n: int) -> list[Any]:
     corpus = real_datagrams(per_scenario=20)
     rng = np.random.default_rng(99)
     shadow = Receiver()
-    svc = ServiceProcess(log_path=log_dir / "fuzz.log")
+    svc = ServiceProcess(log_path=log_dir / ("fuzz-flood.log" if flood else "fuzz.log"))
     svc.start()
+    burst, pause = (100, 0.002) if flood else (5, 0.005)
     try:
         await svc.wait_ready()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -260,20 +265,26 @@ async def live_fuzz(log_dir: Path, n: int) -> list[Any]:
             data = mutate(corpus[k % len(corpus)], rng, corpus)
             sock.sendto(data, svc.udp)
             shadow.feed(data)
-            if k % 100 == 99:
-                await asyncio.sleep(0.002)
+            if k % burst == burst - 1:
+                await asyncio.sleep(pause)
         sock.close()
         counts = await settle(svc.url, n, within=30)
         dt = time.perf_counter() - t0
         alive = (await health(svc.url))["_status"] == 200
     finally:
         code = svc.stop()
-    diff = mismatches(Expected.from_receiver(shadow), counts)
+    skimmed = counts.dropped.get("backlog", 0)
+    if flood:
+        diff = [] if counts.received == counts.accounted == n else [
+            f"received {counts.received}, accounted {counts.accounted} of {n}"
+        ]  # fmt: skip
+    else:
+        diff = mismatches(Expected.from_receiver(shadow), counts)
     return [
-        "live UDP (mutated datagrams)",
+        "live UDP, flood (service behind)" if flood else "live UDP, ~1 kHz (mutated datagrams)",
         f"{n} datagrams in {dt:.0f} s ({n / dt:,.0f}/s)",
-        f"{counts.invalid_total} rejected, counted {counts.invalid_total} "
-        f"(shadow {sum(shadow.stats.rejected.values())})",
+        f"{counts.invalid_total} rejected (shadow {sum(shadow.stats.rejected.values())}), "
+        f"{skimmed} skimmed unparsed (`backlog`)",
         f"{counts.dropped.get('tracker_error', 0)} tracker errors",
         _ok(not diff and alive and code == 0) + ("" if not diff else f" {diff[0]}"),
     ]
@@ -297,6 +308,7 @@ def fuzz_bench(log_dir: Path) -> str:
         ]
     ]
     rows.append(asyncio.run(live_fuzz(log_dir, int(_scale(50_000, 10_000)))))
+    rows.append(asyncio.run(live_fuzz(log_dir, int(_scale(50_000, 10_000)), flood=True)))
     return "\n".join(
         [
             "## Fuzzing (mutated real datagrams + random bytes)\n",
