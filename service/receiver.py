@@ -36,10 +36,10 @@ MAX_DATAGRAM = 65535
 MAX_BATCH = 256
 """Datagrams read per wake-up at most: then the loop serves its other work (clients) first."""
 BACKLOG_SECONDS = 0.05
-"""When the oldest datagram of a wake-up waited longer than this in the kernel, the service is
-behind: every datagram of the wake-up but the newest goes to the ``skim`` handler (counted, not
-parsed). Latest-wins would drop them anyway, and parsing them would only make the service later
-(180 markers: 0.3 ms each)."""
+"""A wake-up whose oldest datagram waited longer than this in the kernel, with a backlog that
+would take more than PARSE_SHARE of this to work off, is behind: every datagram of it but the
+newest goes to the ``skim`` handler (counted, not parsed). Latest-wins would drop them anyway,
+and parsing them would only make the service later (180 markers: 0.3 ms each)."""
 PARSE_SHARE = 0.5
 """Also behind: handling one datagram in full takes more than this share of the source's frame
 period. The rest of the loop's time is the clients' and the tracker's."""
@@ -216,23 +216,30 @@ class UdpReceiver:
     def _behind(self, batch: list[tuple[bytes, Any, float, float]]) -> bool:
         """Whether to skim all of ``batch`` but its newest datagram.
 
-        Behind means: the oldest datagram waited longer than ``backlog`` (or, where the kernel
-        gives no arrival stamps, a full batch was waiting), or handling a datagram in full
-        takes more than PARSE_SHARE of the source's frame period (the cost per byte measured so
-        far, the period over the last ARRIVALS arrivals), so that parsing every one cannot keep
-        up and leaves the clients and the tracker no time. A short stall (GC, a slow tracker
-        step) with frames of ordinary size is worked off in full, and the counters stay exact
-        in normal operation.
+        Behind means the service cannot catch up by handling every datagram in full:
+
+        * handling one takes more than PARSE_SHARE of the source's frame period (the smoothed
+          cost of the datagrams handled so far, the period over the last ARRIVALS arrivals):
+          parsing them all would leave the clients and the tracker no time, at any backlog;
+        * or the oldest waited longer than ``backlog`` and working off the older ones would
+          take more than PARSE_SHARE of that again (a long stall with big frames). A stall with
+          a backlog that is cheap to work off (GC, a slow tracker step, a loaded machine) is
+          worked off in full, so the counters stay exact in normal operation;
+        * where the kernel gives no arrival stamps (no ages), a full batch was waiting.
         """
         n = len(batch)
-        if n == MAX_BATCH or batch[0][3] < self.clock() - self.backlog:
+        if n < 2:
+            return False
+        if not self._stamped and n == MAX_BATCH:
+            return True
+        older = sum(len(item[0]) for item in batch[:-1]) * self.cost_per_byte
+        if batch[0][3] < self.clock() - self.backlog and older > PARSE_SHARE * self.backlog:
             return True
         arrivals = self._arrivals
-        if n < 2 or len(arrivals) < ARRIVALS:
+        if len(arrivals) < ARRIVALS:
             return False
         period = (arrivals[-1] - arrivals[0]) / (len(arrivals) - 1)
-        older = sum(len(item[0]) for item in batch[:-1]) / (n - 1)
-        return older * self.cost_per_byte > PARSE_SHARE * period
+        return self._cost > PARSE_SHARE * period  # smoothed: one odd datagram does not decide
 
     async def close(self) -> None:
         if self._loop is not None:

@@ -134,9 +134,11 @@ async def test_close_stops_reading_and_releases_the_port() -> None:
     again.close()
 
 
-async def blocked_burst(backlog: float, n: int = 40) -> tuple[list[bytes], list[bytes]]:
-    """``n`` datagrams arrive while the loop is blocked for 0.1 s; what went to the handler
-    and what to ``skim``."""
+async def blocked_burst(
+    backlog: float, cost_per_byte: float, n: int = 40
+) -> tuple[list[bytes], list[bytes]]:
+    """``n`` datagrams arrive while the loop is blocked for 0.1 s, the handler having been
+    measured at ``cost_per_byte``; what went to the handler and what to ``skim``."""
     full: list[bytes] = []
     skimmed: list[bytes] = []
     done = asyncio.Event()
@@ -160,6 +162,7 @@ async def blocked_burst(backlog: float, n: int = 40) -> tuple[list[bytes], list[
         if not await kernel_stamps_live(receiver, tx, got):
             pytest.skip(NO_STAMPS)
         receiver.handler = on(full)
+        receiver.cost_per_byte = cost_per_byte
         for k in range(n):
             tx.sendto(b"fr %d\r\n" % k, receiver.address)
         time.sleep(0.1)  # noqa: ASYNC251 (the service is behind)
@@ -171,14 +174,22 @@ async def blocked_burst(backlog: float, n: int = 40) -> tuple[list[bytes], list[
     return full, skimmed
 
 
-async def test_when_behind_all_but_the_newest_datagram_are_skimmed() -> None:
-    full, skimmed = await blocked_burst(backlog=0.02)
+async def test_a_long_stall_with_a_costly_backlog_is_skimmed_to_the_newest() -> None:
+    # 39 x 7 bytes at 0.1 ms/byte = 27 ms to work off, more than half the 20 ms limit
+    full, skimmed = await blocked_burst(backlog=0.02, cost_per_byte=1e-4)
     assert full == [b"fr 39\r\n"]
     assert skimmed == [b"fr %d\r\n" % k for k in range(39)]
 
 
+async def test_a_long_stall_with_a_cheap_backlog_is_worked_off_in_full() -> None:
+    # the same 0.1 s stall, but 39 x 7 bytes at 1 us/byte is 0.3 ms of work: counts stay exact
+    full, skimmed = await blocked_burst(backlog=0.02, cost_per_byte=1e-6)
+    assert full == [b"fr %d\r\n" % k for k in range(40)]
+    assert skimmed == []
+
+
 async def test_a_stall_shorter_than_the_backlog_limit_is_worked_off_in_full() -> None:
-    full, skimmed = await blocked_burst(backlog=10.0)
+    full, skimmed = await blocked_burst(backlog=10.0, cost_per_byte=1e-4)
     assert full == [b"fr %d\r\n" % k for k in range(40)]
     assert skimmed == []
 
@@ -195,6 +206,7 @@ async def burst_after(cost_per_byte: float, period: float) -> tuple[list[bytes],
         backlog=3600.0,  # never by age
     )
     receiver.cost_per_byte = cost_per_byte
+    receiver._cost, receiver._bytes = cost_per_byte * 1000, 1000.0  # as if measured on 1000 B
     now = time.perf_counter()
     receiver._arrivals.extend(now - (ARRIVALS - k) * period for k in range(ARRIVALS))
     await receiver.start()
