@@ -36,6 +36,7 @@ from bench.reliability_kit import (
     ServiceProcess,
     Streamer,
     abort,
+    counted,
     crowded,
     expected_from_faults,
     first_tracking_frame,
@@ -193,17 +194,7 @@ def _minus(a: Counts, b: Counts) -> Counts:
 
 
 def _matches(want: dict[str, int] | None, c: Counts) -> bool:
-    if want is None:
-        return True
-    got = {
-        "datagrams": c.received,
-        "invalid": c.invalid_total,
-        "duplicate": c.dropped.get("duplicate", 0),
-        "reordered": c.dropped.get("reordered", 0),
-        "missed": c.dropped.get("missed", 0),
-        "accepted": c.accepted,
-    }
-    return got == want
+    return want is None or counted(c) == want
 
 
 def _frame_truth(items: Sequence[Any], messages: Sequence[dict[str, Any]]) -> dict[int, Any]:

@@ -117,9 +117,9 @@ class UdpReceiver:
 
     ``clock`` (perf-counter seconds) and ``wall_clock`` (Unix seconds) are injected for tests.
     ``skim`` (optional) gets, instead of ``handler``, all datagrams of a wake-up but the newest
-    when the service is behind (:meth:`_behind`). ``batches`` counts
-    wake-ups that read something, ``largest_batch`` the most datagrams one wake-up found waiting,
-    ``skimmed`` the datagrams given to ``skim``, ``errors`` socket errors (e.g. ICMP).
+    when the service is behind (:meth:`_behind`). ``batches`` counts wake-ups that read
+    something, ``largest_batch`` the most datagrams one wake-up found waiting, ``skimmed`` the
+    datagrams given to ``skim``, ``errors`` socket errors (e.g. ICMP).
     """
 
     def __init__(
@@ -142,7 +142,6 @@ class UdpReceiver:
         self.largest_batch = 0
         self.skimmed = 0
         self.errors = 0
-        self.cost_per_byte = 0.0  # CPU s per byte the handler takes on a full datagram (smoothed)
         self._cost = 0.0  # smoothed CPU s per handled datagram
         self._bytes = 0.0  # smoothed bytes per handled datagram
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS)
@@ -207,11 +206,15 @@ class UdpReceiver:
                 call(data, addr, wall, t0)
             except Exception:  # the service never dies on input
                 _log.exception("datagram_handler_failed", extra={"fields": {"bytes": len(data)}})
-            if call is handler:  # cost per byte as a ratio of smoothed sums: small datagrams'
-                # fixed costs do not inflate it (a mean of per-byte ratios would)
+            if call is handler:
                 self._cost += COST_SMOOTHING * (cpu() - start - self._cost)
                 self._bytes += COST_SMOOTHING * (len(data) - self._bytes)
-                self.cost_per_byte = self._cost / self._bytes if self._bytes > 0 else 0.0
+
+    @property
+    def cost_per_byte(self) -> float:
+        """CPU s per byte the handler takes on a full datagram: a ratio of smoothed sums, so
+        that small datagrams' fixed costs do not inflate it (a mean of per-byte ratios would)."""
+        return self._cost / self._bytes if self._bytes > 0 else 0.0
 
     def _behind(self, batch: list[tuple[bytes, Any, float, float]]) -> bool:
         """Whether to skim all of ``batch`` but its newest datagram.

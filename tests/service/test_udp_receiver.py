@@ -162,7 +162,7 @@ async def blocked_burst(
         if not await kernel_stamps_live(receiver, tx, got):
             pytest.skip(NO_STAMPS)
         receiver.handler = on(full)
-        receiver.cost_per_byte = cost_per_byte
+        receiver._cost, receiver._bytes = cost_per_byte * 1000, 1000.0  # as measured on 1000 B
         for k in range(n):
             tx.sendto(b"fr %d\r\n" % k, receiver.address)
         time.sleep(0.1)  # noqa: ASYNC251 (the service is behind)
@@ -205,7 +205,6 @@ async def burst_after(cost_per_byte: float, period: float) -> tuple[list[bytes],
         skim=lambda data, addr, wall, t0: skimmed.append(data),
         backlog=3600.0,  # never by age
     )
-    receiver.cost_per_byte = cost_per_byte
     receiver._cost, receiver._bytes = cost_per_byte * 1000, 1000.0  # as if measured on 1000 B
     now = time.perf_counter()
     receiver._arrivals.extend(now - (ARRIVALS - k) * period for k in range(ARRIVALS))
