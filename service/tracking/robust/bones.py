@@ -77,18 +77,30 @@ class LengthModel:
     mean: FloatArray
     var: FloatArray
     count: FloatArray
+    flex: FloatArray  # (m,) tolerance floor as a share of the length (links across the neck)
     _sigma: FloatArray | None = None  # cache of sigma(), cleared when the model changes
 
     @classmethod
-    def from_reference(cls, ref: FloatArray) -> LengthModel:
-        return cls(ref.copy(), np.zeros_like(ref), np.zeros_like(ref))
+    def from_reference(cls, ref: FloatArray, flex: FloatArray | None = None) -> LengthModel:
+        f = np.zeros_like(ref) if flex is None else np.asarray(flex, dtype=np.float64).copy()
+        return cls(ref.copy(), np.zeros_like(ref), np.zeros_like(ref), f)
 
     def sigma(self, params: Params) -> FloatArray:
-        """(m,) mm: the scale of the pair cost, so that it caps at the tolerance."""
+        """(m,) mm: the scale of the pair cost, so that it caps at the tolerance.
+
+        A length not measured yet (a left/right twin's, or the reference scaled to the subject:
+        :meth:`fill_unmeasured`) is a guess, as uncertain as two twins may differ
+        (``symmetry_rel`` + ``symmetry_mm``): the tight learned floor on it kept a hand marker
+        14 % shorter than its twin's from ever being taken.
+        """
         if self._sigma is not None:
             return self._sigma
-        floor = params.bone_floor_rel * self.mean + params.bone_floor_mm
-        tol = np.maximum(floor, 3.0 * np.sqrt(self.var))
+        floor = np.maximum(params.bone_floor_rel * self.mean + params.bone_floor_mm,
+                           self.flex * self.mean)  # fmt: skip
+        guess = params.symmetry_rel * self.mean + params.symmetry_mm
+        tol = np.maximum(
+            np.where(self.count > 0, floor, np.maximum(floor, guess)), 3.0 * np.sqrt(self.var)
+        )
         scale: FloatArray = tol / np.sqrt(2.0 * params.pair_cap)
         self._sigma = scale
         return scale
@@ -129,8 +141,9 @@ class LengthModel:
         """
         self._sigma = None
         learn_lengths(
-            self.mean, self.var, self.count, measured, float(params.bone_floor_rel),
-            float(params.bone_floor_mm), float(params.learn_alpha(rate_hz)),
+            self.mean, self.var, self.count, self.flex, measured, float(params.bone_floor_rel),
+            float(params.bone_floor_mm), float(params.symmetry_rel), float(params.symmetry_mm),
+            float(params.learn_alpha(rate_hz)),
         )  # fmt: skip
 
 
@@ -139,21 +152,31 @@ def learn_lengths(
     mean: FloatArray,
     var: FloatArray,
     count: FloatArray,
+    flex: FloatArray,
     measured: FloatArray,
     floor_rel: float,
     floor_mm: float,
+    guess_rel: float,
+    guess_mm: float,
     alpha_min: float,
 ) -> None:
     """In place: winsorized running mean/variance of each length (NaN in ``measured``: skip).
 
-    The clip is the tolerance ``max(floor_rel * mean + floor_mm, 3 std)`` (where the pair cost
-    reaches its cap); the weight is ``max(1 / (count + 1), alpha_min)``.
+    The clip is the tolerance ``max(floor_rel * mean + floor_mm, flex * mean, 3 std)`` (where
+    the pair cost reaches its cap); the weight is ``max(1 / (count + 1), alpha_min)``. The
+    first measurement of a length replaces its guess (weight 1), clipped to the guess'
+    tolerance ``guess_rel * mean + guess_mm``, or not at all where there is no guess (mean 0).
     """
     for k in range(mean.shape[0]):
         x = measured[k]
         if not np.isfinite(x):
             continue
-        tol = max(floor_rel * mean[k] + floor_mm, 3.0 * np.sqrt(var[k]))
+        if count[k] > 0:
+            tol = max(floor_rel * mean[k] + floor_mm, flex[k] * mean[k], 3.0 * np.sqrt(var[k]))
+        elif mean[k] > 0:
+            tol = guess_rel * mean[k] + guess_mm
+        else:
+            tol = np.inf
         dev = min(max(x - mean[k], -tol), tol)
         a = max(1.0 / (count[k] + 1.0), alpha_min)
         mean[k] += a * dev

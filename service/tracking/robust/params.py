@@ -39,6 +39,11 @@ class Params:
     bone_floor_rel: float = 0.07  # tolerance floor: 7 % of the length ...
     bone_floor_mm: float = 10.0  # ... + 10 mm (skin markers stretch)
     prior_range: tuple[float, float] = (0.65, 1.5)  # anthropometric length range (x reference)
+    # The head body sits on the neck, not on the trunk: nodding and ducking (cervical flexion
+    # ~45 degrees, about a pivot ~0.45 of a head-to-trunk link from the head marker) change the
+    # distance from the head to a shoulder or pelvis marker by up to 2 sin(22.5 deg) x 0.45 of
+    # it, whatever its spread while the neck was still (measured in CMU 85: down to -35 %).
+    neck_flex_rel: float = 0.35
     symmetry_rel: float = 0.2  # left/right bones within 20 % ...
     symmetry_mm: float = 25.0  # ... + 25 mm
     commit_frames: int = 3  # same solution this many frames before committing / re-identifying

@@ -133,6 +133,8 @@ class RobustTracker:
         par = self.topo.parents
         self._gp = np.where(par > 0, par[np.maximum(par, 0)], -1).astype(np.int64)
         self._reach_max = float(np.max(free.reach(self.topo, self._bone_ref)))
+        # Links from the head body to the trunk cross the neck (see Params.neck_flex_rel).
+        self._bone_flex = np.where(par == 0, self.params.neck_flex_rel, 0.0)
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
         self.reset()
@@ -367,7 +369,7 @@ class RobustTracker:
         return _Subject(
             body_id=body_id,
             motion=MotionModel.empty(nj),
-            bones=LengthModel.from_reference(self._bone_ref),
+            bones=LengthModel.from_reference(self._bone_ref, self._bone_flex),
             pairs=LengthModel.from_reference(self._pair_ref),
             skips=LengthModel.from_reference(np.zeros(nj)),
             pose=self._mean_pose.copy(),

@@ -260,15 +260,22 @@ def test_length_learning_matches_reference(seed: int) -> None:
     rng = np.random.default_rng(seed)
     params = Params()
     ref = rng.uniform(100, 500, 7)
-    model = LengthModel.from_reference(ref)
+    ref[0] = 0.0  # no guess (a grandparent distance not measured yet)
+    flex = np.where(rng.random(7) < 0.4, params.neck_flex_rel, 0.0)
+    model = LengthModel.from_reference(ref, flex)
     mean, var, count = ref.copy(), np.zeros(7), np.zeros(7)
     for _ in range(40):
         x = np.where(rng.random(7) < 0.8, ref + rng.normal(0, 40, 7), np.nan)
+        x[0] = rng.uniform(200, 400)
         model.learn(x, params, 120.0)
         for k in range(7):  # plain loop
             if not np.isfinite(x[k]):
                 continue
-            tol = max(params.bone_floor_rel * mean[k] + params.bone_floor_mm, 3 * var[k] ** 0.5)
+            if count[k] == 0:  # the first measurement replaces the guess, within its tolerance
+                tol = params.symmetry_rel * mean[k] + params.symmetry_mm if mean[k] > 0 else np.inf
+            else:
+                tol = max(params.bone_floor_rel * mean[k] + params.bone_floor_mm,
+                          flex[k] * mean[k], 3 * var[k] ** 0.5)  # fmt: skip
             dev = min(max(x[k] - mean[k], -tol), tol)
             w = max(1 / (count[k] + 1), params.learn_alpha(120.0))
             mean[k] += w * dev

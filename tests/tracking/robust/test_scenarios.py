@@ -104,7 +104,10 @@ def test_real_capture_occlusion_beats_the_paper(shared_data: Path) -> None:
     items = apply_condition(base, "occlusion", rate, seed=1)
     robust = run("robust", S17, items, rate)
     paper = run("paper", S17, items, rate)
-    assert robust.correct >= 0.8  # the fastest capture; the 99.5 % target is not met here yet
+    # The fastest capture (a handspring at 4.3 s); the 99.5 % target is not met here yet. 0.86
+    # before links across the neck were given the neck's range and unmeasured lengths a
+    # guess's tolerance.
+    assert robust.correct >= 0.9
     assert robust.correct > paper.correct + 0.1
 
 
@@ -177,5 +180,43 @@ def test_a_leg_hidden_at_the_start_is_acquired_when_it_appears() -> None:
             it = Item(inputs, replace(it.truth, labels=labels))
         cut.append(it)
     robust = run("robust", S19, cut, rate)
+    assert robust.correct >= 0.99
+    assert robust.longest_wrong <= 3
+
+
+def _move_marker(items: list[Item], joint: str, toward: str, share: float) -> list[Item]:
+    """``joint``'s marker moved ``share`` of the way to ``toward``'s in every frame."""
+    out = []
+    for it in items:
+        inv = {j: m for m, j in it.truth.labels.items()}
+        ids = it.inputs.marker_ids.tolist()
+        markers = it.inputs.markers.copy()
+        if joint in inv and toward in inv:
+            a, b = ids.index(inv[joint]), ids.index(inv[toward])
+            markers[a] += share * (markers[b] - markers[a])
+        out.append(Item(replace(it.inputs, markers=markers), it.truth))
+    return out
+
+
+def _hide(items: list[Item], joints: set[str], frames: range) -> list[Item]:
+    out = []
+    for f, it in enumerate(items):
+        if f in frames:
+            ids = it.inputs.marker_ids
+            keep = np.array([it.truth.labels.get(int(m)) not in joints for m in ids], np.bool_)
+            inputs = replace(it.inputs, marker_ids=ids[keep], markers=it.inputs.markers[keep])
+            labels = {m: j for m, j in it.truth.labels.items() if j not in joints}
+            it = Item(inputs, replace(it.truth, labels=labels))
+        out.append(it)
+    return out
+
+
+def test_a_joint_unseen_at_the_start_is_acquired_though_shorter_than_its_twin() -> None:
+    """Its length is only a guess (the twin's): the left hand marker sits 30 % nearer the
+    wrist than the right one, beyond what a measured length tolerates."""
+    items, rate = _synth("walk", 5.0)
+    hand = {"l_hand", "l_tip"}
+    items = _hide(_move_marker(items, "l_hand", "l_wrist", 0.3), hand, range(int(rate)))
+    robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.99
     assert robust.longest_wrong <= 3
