@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from service.tracking.robust.chains import backtrack, direction_cost, pair_cost, subtree_costs
 from service.tracking.robust.topology import Topology
-from service.tracking.robust.torso import best_torso, chirality_cost
+from service.tracking.robust.torso import _cross_matrices, _enumerate, best_torso, chirality_cost
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -265,17 +265,6 @@ def evaluate(
     )
 
 
-def _solve(topo: Topology, prob: Problem, chir_weight: float, cap: float) -> tuple[IntArray, float]:
-    sol: tuple[IntArray, float] = solve_tree(
-        topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
-        topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right,
-        prob.cidx, prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig,
-        prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight,
-        prob.dangle, cap,
-    )  # fmt: skip
-    return sol
-
-
 def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
     """(J,) marker index per joint for ``slots`` (-1: not seen)."""
     k1 = prob.cidx.shape[1]
@@ -297,11 +286,6 @@ def _duplicate_pair(cidx: IntArray, slots: IntArray) -> tuple[int, int]:
     return -1, -1
 
 
-def _first_duplicate(prob: Problem, slots: IntArray) -> tuple[int, int] | None:
-    j, k = _duplicate_pair(prob.cidx, slots)
-    return None if j < 0 else (int(j), int(k))
-
-
 def solve_exclusive(
     topo: Topology, prob: Problem, chir_weight: float, cap: float, depth: int = MAX_BRANCH_DEPTH
 ) -> tuple[IntArray, float]:
@@ -309,35 +293,17 @@ def solve_exclusive(
 
     Exact by branching up to ``depth`` duplicates deep, then greedy (every duplicated marker
     stays with the joint whose unary likes it most, for at most ``GREEDY_ROUNDS`` re-solves,
-    then the remaining duplicates are dropped to "not seen").
+    then the remaining duplicates are dropped to "not seen"). One compiled call; the pair costs
+    are tabulated once for all re-solves (:func:`edge_tables`).
     """
-    slots, cost = _solve(topo, prob, chir_weight, cap)
-    dup = _first_duplicate(prob, slots)
-    if dup is None:
-        return slots, cost
-    if depth == 0:
-        return _greedy(topo, prob, slots, chir_weight, cap)
-    best: tuple[IntArray, float] | None = None
-    for j in dup:
-        cand = solve_exclusive(topo, _forbid(prob, j, int(slots[j])), chir_weight, cap, depth - 1)
-        if best is None or cand[1] < best[1]:
-            best = cand
-    assert best is not None
-    return best
-
-
-def _greedy(
-    topo: Topology, prob: Problem, slots: IntArray, chir_weight: float, cap: float
-) -> tuple[IntArray, float]:
-    cost = np.inf
-    for _ in range(GREEDY_ROUNDS):
-        unary = prob.unary.copy()
-        if not _keep_best_holders(prob.cidx, prob.unary, slots, unary):
-            return slots, cost
-        prob = prob.with_unary(unary)
-        slots, cost = _solve(topo, prob, chir_weight, cap)
-    slots = _drop_duplicates(prob.cidx, slots)
-    return slots, evaluate(topo, prob, slots, chir_weight, cap)
+    sol: tuple[IntArray, float] = _exclusive(
+        topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
+        topo.parents, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right,
+        prob.cidx, prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig,
+        prob.bone_dir, prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, chir_weight,
+        prob.dangle, cap, depth,
+    )  # fmt: skip
+    return sol
 
 
 @numba.njit(cache=True)
@@ -384,16 +350,280 @@ def _drop_duplicates(cidx: IntArray, slots: IntArray) -> IntArray:
     return out
 
 
-def _forbid(prob: Problem, joint: int, slot: int) -> Problem:
-    unary = prob.unary.copy()
-    unary[joint, slot] = np.inf
-    return prob.with_unary(unary)
-
-
 def forbid_marker(prob: Problem, marker: int) -> Problem:
     """The same problem with ``marker`` unusable by every joint."""
     unary = np.where(prob.cidx == marker, np.inf, prob.unary)
     return prob.with_unary(unary)
+
+
+# -- the same solve with the marker-pair costs computed once per problem ------------------------
+#
+# Branching and the greedy rounds re-solve a problem whose unary costs only grow (+inf for a
+# forbidden slot): every bone, head and torso-pair cost stays the same. They are tabulated once
+# (for the slots usable in the original problem) and every re-solve adds them in the same order
+# as :func:`solve_tree`, so the result is the same to the bit.
+
+
+@numba.njit(cache=True)
+def edge_tables(
+    parents: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    cap: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(J, K1, K1) bone cost and direction cost of child ``k`` in slot ``b`` under its parent in
+    slot ``a`` (``[k, a, b]``; a head child's parent is the head, slot 0). Unusable: +inf."""
+    nj, k1 = unary.shape
+    pc = np.full((nj, k1, k1), np.inf)
+    dc = np.zeros((nj, k1, k1))
+    for k in range(1, nj):
+        j = parents[k]
+        for a in range(k1 if j != 0 else 1):
+            if not np.isfinite(unary[j, a]):
+                continue
+            for b in range(k1):
+                if not np.isfinite(unary[k, b]):
+                    continue
+                pc[k, a, b] = pair_cost(cpos[k, b], csig[k, b], cpos[j, a], csig[j, a],
+                                        bone_len[k], bone_sig[k], cap)  # fmt: skip
+                if dir_weight > 0.0 and b != 0 and (a != 0 or j == 0):
+                    dc[k, a, b] = direction_cost(cpos[k, b], cpos[j, a], bone_dir[k], dir_weight)
+    return pc, dc
+
+
+@numba.njit(cache=True)
+def _solve_tab(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    unary: FloatArray,
+    pc: FloatArray,
+    dc: FloatArray,
+    cross: FloatArray,
+    la: IntArray,
+    lb: IntArray,
+    dir_weight: float,
+    dangle: float,
+) -> tuple[IntArray, float]:
+    """:func:`solve_tree` on tabulated pair costs (:func:`edge_tables`, torso ``cross``)."""
+    nj, k1 = unary.shape
+    g = np.full((nj, k1), np.inf)
+    arg = np.zeros((nj, k1), np.int64)
+    for r in range(nj - 1, 0, -1):
+        j = order[r]
+        for a in range(k1):
+            g[j, a] = unary[j, a]
+        for ci in range(child_start[j], child_start[j + 1]):
+            k = child_list[ci]
+            for a in range(k1):
+                if not np.isfinite(g[j, a]):
+                    continue
+                best = np.inf
+                bb = 0
+                for b in range(k1):
+                    if not np.isfinite(g[k, b]):
+                        continue
+                    c = g[k, b]
+                    if a != 0 or b != 0:
+                        c += pc[k, a, b]
+                        if dir_weight > 0.0 and a != 0 and b != 0:
+                            c += dc[k, a, b]
+                        if (a == 0) != (b == 0):
+                            c += dangle
+                    if c < best:
+                        best = c
+                        bb = b
+                g[j, a] += best
+                arg[k, a] = bb
+    slots = np.full(nj, -1, np.int64)
+    slots[0] = 0
+    total = 0.0
+    nt = torso.shape[0]
+    if nt > 0:
+        h = np.full((nt, k1), np.inf)
+        for t in range(nt):
+            j = torso[t]
+            for a in range(k1):
+                if np.isfinite(g[j, a]):
+                    h[t, a] = g[j, a] + pc[j, 0, a]
+                    if dir_weight > 0.0 and a != 0:
+                        h[t, a] += dc[j, 0, a]
+                    if a == 0:
+                        h[t, a] += dangle
+        best_slots, total = _enumerate(h, cross, la, lb, nt, k1)
+        for t in range(nt):
+            slots[torso[t]] = best_slots[t]
+    for f in range(free_roots.shape[0]):
+        j = free_roots[f]
+        bc = np.inf
+        for a in range(k1):
+            if np.isfinite(g[j, a]):
+                c = g[j, a] + pc[j, 0, a]
+                if a == 0:
+                    c += dangle
+                if c < bc:
+                    bc = c
+                    slots[j] = a
+        total += bc
+    backtrack(order, child_start, child_list, arg, slots)
+    return slots, total
+
+
+@numba.njit(cache=True)
+def _greedy_tab(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    pc: FloatArray,
+    dc: FloatArray,
+    cross: FloatArray,
+    la: IntArray,
+    lb: IntArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    dangle: float,
+    cap: float,
+    slots: IntArray,
+) -> tuple[IntArray, float]:
+    """The greedy duplicate resolution of :func:`solve_exclusive` (``depth`` exhausted)."""
+    cost = np.inf
+    cur = unary
+    for _ in range(GREEDY_ROUNDS):
+        u = cur.copy()
+        if not _keep_best_holders(cidx, cur, slots, u):
+            return slots, cost
+        cur = u
+        slots, cost = _solve_tab(order, child_start, child_list, torso, free_roots, cur, pc, dc,
+                                 cross, la, lb, dir_weight, dangle)  # fmt: skip
+    slots = _drop_duplicates(cidx, slots)
+    cost = slots_cost(parents, pair_a, pair_b, chir_left, chir_right, slots, cidx, cpos, csig,
+                      cur, bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
+                      chir_weight, dangle, cap)  # fmt: skip
+    return slots, cost
+
+
+@numba.njit(cache=True)
+def _branch(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    pc: FloatArray,
+    dc: FloatArray,
+    cross: FloatArray,
+    la: IntArray,
+    lb: IntArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    dangle: float,
+    cap: float,
+    depth: int,
+) -> tuple[IntArray, float]:
+    """:func:`solve_exclusive` below its entry: solve, then branch on the first duplicate."""
+    slots, cost = _solve_tab(order, child_start, child_list, torso, free_roots, unary, pc, dc,
+                             cross, la, lb, dir_weight, dangle)  # fmt: skip
+    j, k = _duplicate_pair(cidx, slots)
+    if j < 0:
+        return slots, cost
+    if depth <= 0:
+        return _greedy_tab(order, child_start, child_list, torso, free_roots, parents, pair_a,
+                           pair_b, chir_left, chir_right, cidx, cpos, csig, unary, pc, dc,
+                           cross, la, lb, bone_len, bone_sig, bone_dir, dir_weight, pair_len,
+                           pair_sig, axis, chir_weight, dangle, cap, slots)  # fmt: skip
+    # In any valid labeling j or k does not hold the shared marker: the better of the two.
+    best_slots = slots
+    best_cost = np.inf
+    for r in range(2):
+        joint = j if r == 0 else k
+        u = unary.copy()
+        u[joint, slots[joint]] = np.inf
+        s, c = _branch(order, child_start, child_list, torso, free_roots, parents, pair_a,
+                       pair_b, chir_left, chir_right, cidx, cpos, csig, u, pc, dc, cross, la,
+                       lb, bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
+                       chir_weight, dangle, cap, depth - 1)  # fmt: skip
+        if r == 0 or c < best_cost:
+            best_slots, best_cost = s, c
+    return best_slots, best_cost
+
+
+@numba.njit(cache=True)
+def _exclusive(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    parents: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    chir_weight: float,
+    dangle: float,
+    cap: float,
+    depth: int,
+) -> tuple[IntArray, float]:
+    pc, dc = edge_tables(parents, cidx, cpos, csig, unary, bone_len, bone_sig, bone_dir,
+                         dir_weight, cap)  # fmt: skip
+    cross, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
+                                    chir_left, chir_right, axis, chir_weight, dangle,
+                                    cap)  # fmt: skip
+    return _branch(order, child_start, child_list, torso, free_roots, parents, pair_a, pair_b,
+                   chir_left, chir_right, cidx, cpos, csig, unary, pc, dc, cross, la, lb,
+                   bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
+                   chir_weight, dangle, cap, depth)  # fmt: skip
 
 
 def solve_subjects(

@@ -35,16 +35,16 @@ from service.tracking.robust.bones import (
     prior_sigma,
     reference_lengths,
 )
+from service.tracking.robust.bookkeeping import take_labeling
 from service.tracking.robust.candidates import tracking_candidates
 from service.tracking.robust.confidence import (
-    joint_confidence,
     near_joint_bits,
     total_labeling_cost,
     valid_rows,
     within_reach,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
-from service.tracking.robust.prediction import MotionModel, keep_bones
+from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import relabelings
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
@@ -687,38 +687,40 @@ class RobustTracker:
             if carried is not None:
                 head_pos, subj.head_rot = carried
                 subj.anchor_t = t
-        seen = midx >= 0
-        seen[0] = True
-        meas = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
-        meas[0] = head_pos
-        mid = np.where(seen, ids[np.maximum(midx, 0)], -1)
-        mid[0] = -1
+        # Motion update, keep-bones, length learning (only from joints the state-free solve
+        # labels the same way: a swap that tracking keeps, ankle/foot, must not teach the bones
+        # its own lengths), track age and confidence: one compiled pass.
+        if markers.shape[0] == 0:
+            # A frame without markers (a truncated datagram) is no observation: it is dropped
+            # (update() reports it) instead of ageing every track by a frame "all occluded",
+            # as the former numpy indexing here did (the label-recovery tests rely on it).
+            raise IndexError("a frame without markers: dropped")
+        m, tp, bn, pr, sk = subj.motion, self.topo, subj.bones, subj.pairs, subj.skips
         alpha = p.learn_alpha(self.rate)
-        subj.motion.update(t, meas, seen, mid, pred, head_rot, self.topo, p, max(alpha, 0.05))
-        keep_bones(subj.motion.pos, seen, self.topo.parents, self.topo.child_start,
-                   self.topo.child_list, subj.bones.mean, KEEP_BONES_ITERATIONS)  # fmt: skip
-        # Learn lengths only from joints the state-free solve labels the same way: a swap that
-        # tracking keeps (ankle/foot) must not teach the bones its own lengths.
-        trusted = seen & (agree | (np.arange(seen.shape[0]) == 0))
-        self._learn(subj, meas, trusted)
-        subj.streak = np.where(seen, subj.streak + 1, 0)
-        if seen[1:].any():
-            subj.last_seen_any = t
-        # Confidence: structural fit, agreement with the state-free solve, track age.
-        tp = self.topo
-        conf, status, conf_mean = joint_confidence(
-            tp.parents, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right, subj.motion.pos,
-            seen, sig, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
-            subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap, agree, subj.streak,
-            p.commit_frames, subj.motion.seen_t, t, p.long_gap_s, subj.coasting,
+        pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
+            take_labeling(
+                midx, markers, ids, pred, sig, head_pos, head_rot, agree, t, tp.parents,
+                tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
+                self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known,
+                m.last_id, bn.mean, bn.var, bn.count, pr.mean, pr.var, pr.count, sk.mean,
+                sk.var, sk.count, subj.streak, axis, subj.coasting, p.damping_s,
+                max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.noise_mm,
+                p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s,
+                KEEP_BONES_ITERATIONS,
+            )
         )  # fmt: skip
+        m.pos = pos
+        m.t = t
+        sk._sigma = None
+        if any_seen:
+            subj.last_seen_any = t
         midx_out = midx.copy()
         midx_out[0] = -1
         res = SubjectResult(
             body_id=subj.body_id,
             state=SubjectState.TRACKING,
             confidence=conf_mean,
-            positions=subj.motion.pos.copy(),
+            positions=pos.copy(),
             marker_index=midx_out.astype(np.int64),
             status=status,
             joint_confidence=conf,
@@ -742,17 +744,6 @@ class RobustTracker:
             subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap,
         )  # fmt: skip
         return cost
-
-    def _learn(
-        self,
-        subj: _Subject,
-        meas: FloatArray,
-        seen: BoolArray,
-    ) -> None:
-        t = self.topo
-        subj.bones.learn(distances(meas, seen, self._joint_idx, t.parents), self.params, self.rate)
-        subj.pairs.learn(distances(meas, seen, t.pair_a, t.pair_b), self.params, self.rate)
-        subj.skips.learn(distances(meas, seen, self._gp, self._joint_idx), self.params, self.rate)
 
     def _finish_free(
         self,

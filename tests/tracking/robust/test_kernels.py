@@ -302,3 +302,175 @@ def test_lengths_unmeasured_at_commit_come_from_the_twin_or_the_subjects_scale()
     model.fill_unmeasured(ref, mirror)
     np.testing.assert_allclose(model.mean, [0.0, 270.0, 270.0, 360.0, 90.0])
     np.testing.assert_array_equal(model.count, [0, 1, 0, 1, 0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
+    """The fused bookkeeping pass against the former sequence of numpy steps and kernels."""
+    import copy
+
+    from service.tracking.robust.bones import LengthModel, distances
+    from service.tracking.robust.bookkeeping import take_labeling
+    from service.tracking.robust.confidence import joint_confidence
+    from service.tracking.robust.params import Params
+    from service.tracking.robust.prediction import MotionModel, keep_bones
+
+    rng = np.random.default_rng(seed)
+    topo = build_topology(parse_skeleton(SMALL))
+    nj = topo.n_joints
+    par = topo.parents
+    gp = np.where(par > 0, par[np.maximum(par, 0)], -1).astype(np.int64)
+    jidx = np.arange(nj, dtype=np.int64)
+    p = Params()
+    ma = MotionModel.empty(nj)
+    lengths_a = [LengthModel.from_reference(rng.uniform(100, 400, n)) for n in (nj, 1, nj)]
+    mb, lengths_b = copy.deepcopy(ma), copy.deepcopy(lengths_a)
+    streak_a = np.zeros(nj, np.int64)
+    streak_b = streak_a.copy()
+    t = 0.0
+    for _ in range(15):
+        t += float(rng.choice([1 / 120, 2 / 120, 0.3]))
+        markers = rng.normal(0, 300, (6, 3))
+        ids = rng.integers(0, 50, 6).astype(np.int64)
+        midx = np.where(rng.random(nj) < 0.7, rng.permutation(6)[:nj], -1).astype(np.int64)
+        agree = rng.random(nj) < 0.8
+        pred = rng.normal(0, 300, (nj, 3))
+        sig = rng.uniform(2, 100, nj)
+        head = rng.normal(0, 300, 3)
+        rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        axis = rot[:, 0].copy()
+        coasting = bool(rng.random() < 0.2)
+        alpha = p.learn_alpha(120.0)
+        # reference: the former step-by-step code of _finish_tracking
+        seen = midx >= 0
+        seen[0] = True
+        meas = np.where(seen[:, None], markers[np.maximum(midx, 0)], pred)
+        meas[0] = head
+        mid = np.where(seen, ids[np.maximum(midx, 0)], -1)
+        mid[0] = -1
+        mb.update(t, meas, seen, mid, pred, rot, topo, p, max(alpha, 0.05))
+        keep_bones(mb.pos, seen, par, topo.child_start, topo.child_list, lengths_b[0].mean, 2)
+        trusted = seen & (agree | (jidx == 0))
+        bb, pb, sb = lengths_b
+        bb.learn(distances(meas, trusted, jidx, par), p, 120.0)
+        pb.learn(distances(meas, trusted, topo.pair_a, topo.pair_b), p, 120.0)
+        sb.learn(distances(meas, trusted, gp, jidx), p, 120.0)
+        streak_b = np.where(seen, streak_b + 1, 0)
+        want = joint_confidence(
+            par, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, mb.pos, seen, sig,
+            p.noise_mm, bb.mean, bb.sigma(p), pb.mean, pb.sigma(p), axis, p.chirality_cost,
+            p.pair_cap, agree, streak_b, p.commit_frames, mb.seen_t, t, p.long_gap_s, coasting,
+        )  # fmt: skip
+        ba, pa, sa = lengths_a
+        pos, streak_a, conf, status, conf_mean, bsig, psig, any_seen = take_labeling(
+            midx, markers, ids, pred, sig, head, rot, agree, t, par, topo.child_start,
+            topo.child_list, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, gp,
+            ma.t, ma.vel, ma.seen_pos, ma.seen_t, ma.innov, ma.offset, ma.known, ma.last_id,
+            ba.mean, ba.var, ba.count, pa.mean, pa.var, pa.count, sa.mean, sa.var, sa.count,
+            streak_a, axis, coasting, p.damping_s, max(alpha, 0.05), alpha, p.bone_floor_rel,
+            p.bone_floor_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
+            p.long_gap_s, 2,
+        )  # fmt: skip
+        ma.pos, ma.t = pos, t
+        assert any_seen == bool(seen[1:].any())
+        for name in ("pos", "vel", "seen_pos", "seen_t", "innov", "offset", "known", "last_id"):
+            np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name), err_msg=name)
+        for a, b in zip(lengths_a, lengths_b, strict=True):
+            for name in ("mean", "var", "count"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_array_equal(bsig, bb.sigma(p))
+        np.testing.assert_array_equal(psig, pb.sigma(p))
+        np.testing.assert_array_equal(streak_a, streak_b)
+        np.testing.assert_array_equal(conf, want[0])
+        np.testing.assert_array_equal(status, want[1])
+        assert conf_mean == want[2]
+
+
+def _exclusive_reference(topo, prob, depth: int):
+    """The former Python solve_exclusive: solve_tree per branch, greedy rounds re-solving."""
+    from service.tracking.robust import solver as sv
+
+    def solve(pr):
+        return solve_tree(
+            topo.order, topo.child_start, topo.child_list, topo.torso, topo.free_roots,
+            topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, pr.cidx, pr.cpos,
+            pr.csig, pr.unary, pr.bone_len, pr.bone_sig, pr.bone_dir, pr.dir_weight,
+            pr.pair_len, pr.pair_sig, pr.axis, CHIR, pr.dangle, CAP,
+        )  # fmt: skip
+
+    slots, cost = solve(prob)
+    j, k = sv._duplicate_pair(prob.cidx, slots)
+    if j < 0:
+        return slots, cost
+    if depth == 0:
+        cost = np.inf
+        for _ in range(sv.GREEDY_ROUNDS):
+            unary = prob.unary.copy()
+            if not sv._keep_best_holders(prob.cidx, prob.unary, slots, unary):
+                return slots, cost
+            prob = prob.with_unary(unary)
+            slots, cost = solve(prob)
+        slots = sv._drop_duplicates(prob.cidx, slots)
+        return slots, sv.evaluate(topo, prob, slots, CHIR, CAP)
+    best = None
+    for joint in (j, k):
+        unary = prob.unary.copy()
+        unary[joint, slots[joint]] = np.inf
+        cand = _exclusive_reference(topo, prob.with_unary(unary), depth - 1)
+        if best is None or cand[1] < best[1]:
+            best = cand
+    return best
+
+
+SMALL_WITH_FREE_ROOT = (
+    SMALL
+    + """
+[[joints]]
+name = "l_hand"
+parent = "l_elbow"
+tpose = [0.2, 0.8]
+[[joints]]
+name = "neck"
+parent = "head"
+tpose = [0.5, 0.9]
+"""
+)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_tabulated_exclusive_solve_equals_re_solving_each_branch(seed: int) -> None:
+    """Tabulated pair costs (computed once per problem) give the same slots and cost, to the
+    bit, as solving every branch and greedy round from scratch."""
+    rng = np.random.default_rng(seed)
+    skel = parse_skeleton(SMALL_WITH_FREE_ROOT if seed % 2 else SMALL)
+    topo = build_topology(skel)
+    nj = skel.n_joints
+    n = int(rng.integers(2, 7))
+    k = int(rng.integers(2, 5))
+    markers = rng.normal(0, 200, (n, 3))
+    pred = rng.normal(0, 200, (nj, 3))
+    sig = rng.uniform(50, 300, nj)
+    cidx, cpos, csig, unary = select_candidates(
+        markers, np.arange(n), np.ones(n, np.bool_), pred, sig, np.full(nj, 1e9),
+        np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, k,
+    )  # fmt: skip
+    cidx[0, :] = -1
+    cpos[0, 0] = 0.0
+    csig[0, 0] = 2.0
+    unary[0, :] = np.inf
+    unary[0, 0] = 0.0
+    unary[rng.random(unary.shape) < 0.1] = np.inf  # some forbidden slots
+    unary[:, 0] = np.where(np.arange(nj) == 0, 0.0, 6.0)
+    dirs = rng.normal(size=(nj, 3))
+    prob = Problem(
+        cidx, cpos, csig, unary, bone_len=rng.uniform(50, 300, nj),
+        bone_sig=rng.uniform(10, 50, nj), pair_len=rng.uniform(100, 300, topo.pair_a.shape[0]),
+        pair_sig=rng.uniform(10, 40, topo.pair_a.shape[0]), axis=np.array([1.0, 0, 0]),
+        bone_dir=dirs / np.linalg.norm(dirs, axis=1, keepdims=True),
+        dir_weight=1.5 if seed % 3 else 0.0, dangle=DANGLE,
+    )  # fmt: skip
+    for depth in (0, 1, 3):
+        got = solve_exclusive(topo, prob, CHIR, CAP, depth)
+        want = _exclusive_reference(topo, prob, depth)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1] == want[1] or (np.isnan(got[1]) and np.isnan(want[1]))

@@ -1,0 +1,145 @@
+"""A tracked subject's per-frame bookkeeping after its labeling is final, in one compiled pass.
+
+Once the frame's labeling of a committed subject is decided (tracking, re-identification,
+grandparent bridge), the same fixed sequence follows every frame: the motion model takes the
+measured joints (:func:`prediction.update_motion`), predicted joints go back on their bones
+(:func:`prediction.keep_bones`), the bone, torso-pair and grandparent lengths learn from the
+joints the state-free solve agrees on (:func:`bones.learn_lengths`), the track ages, and the
+confidence is computed (:func:`confidence.joint_confidence`). Called one by one from Python this
+was some twenty small numpy operations and eight kernel calls per subject and frame; here it is
+one call with the same arithmetic in the same order (identical results, see
+``tests/tracking/robust/test_kernels.py``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from service.tracking.robust.bones import distances, learn_lengths
+from service.tracking.robust.confidence import joint_confidence
+from service.tracking.robust.prediction import keep_bones, update_motion
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+@numba.njit(cache=True)
+def length_sigma(mean: FloatArray, var: FloatArray, floor_rel: float, floor_mm: float,
+                 cap: float) -> FloatArray:  # fmt: skip
+    """(m,) mm pair-cost scale of learned lengths: ``LengthModel.sigma`` elementwise."""
+    out = np.empty(mean.shape[0])
+    root = np.sqrt(2.0 * cap)
+    for k in range(mean.shape[0]):
+        out[k] = max(floor_rel * mean[k] + floor_mm, 3.0 * np.sqrt(var[k])) / root
+    return out
+
+
+@numba.njit(cache=True)
+def take_labeling(
+    midx: IntArray,
+    markers: FloatArray,
+    ids: IntArray,
+    pred: FloatArray,
+    sig: FloatArray,
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    agree: BoolArray,
+    t: float,
+    parents: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    grandparents: IntArray,
+    # motion model (updated in place; pos is returned new)
+    t_prev: float,
+    vel: FloatArray,
+    seen_pos: FloatArray,
+    seen_t: FloatArray,
+    innov: FloatArray,
+    offset: FloatArray,
+    known: BoolArray,
+    last_id: IntArray,
+    # lengths (updated in place)
+    bone_mean: FloatArray,
+    bone_var: FloatArray,
+    bone_count: FloatArray,
+    pair_mean: FloatArray,
+    pair_var: FloatArray,
+    pair_count: FloatArray,
+    skip_mean: FloatArray,
+    skip_var: FloatArray,
+    skip_count: FloatArray,
+    streak: IntArray,
+    axis: FloatArray,
+    coasting: bool,
+    # parameters
+    damping_s: float,
+    motion_alpha: float,
+    learn_alpha: float,
+    floor_rel: float,
+    floor_mm: float,
+    noise_mm: float,
+    chir_weight: float,
+    cap: float,
+    commit_frames: int,
+    long_gap_s: float,
+    keep_iterations: int,
+) -> tuple[FloatArray, IntArray, FloatArray, IntArray, float, FloatArray, FloatArray, bool]:
+    """The bookkeeping of :meth:`RobustTracker._finish_tracking` after the labeling ``midx``
+    (J,) (marker index, -1 unseen; the head's entry is ignored) is final.
+
+    Returns the new positions (J, 3), streak (J,), joint confidence (J,), status (J,), mean
+    confidence, the bones' and pairs' sigma after learning, and whether a joint other than the
+    head was seen.
+    """
+    nj = parents.shape[0]
+    seen = np.empty(nj, np.bool_)
+    meas = np.empty((nj, 3))
+    mid = np.empty(nj, np.int64)
+    any_seen = False
+    for j in range(nj):
+        seen[j] = midx[j] >= 0 or j == 0
+        if j == 0:
+            meas[j, :] = head_pos
+            mid[j] = -1
+        elif seen[j]:
+            meas[j, :] = markers[midx[j]]
+            mid[j] = ids[midx[j]]
+            any_seen = True
+        else:
+            meas[j, :] = pred[j]
+            mid[j] = -1
+    pos = np.empty((nj, 3))
+    update_motion(t, t_prev, meas, seen, mid, pred, head_rot, parents, damping_s, motion_alpha,
+                  pos, vel, seen_pos, seen_t, innov, offset, known, last_id)  # fmt: skip
+    keep_bones(pos, seen, parents, child_start, child_list, bone_mean, keep_iterations)
+    # Lengths learn only from joints the state-free solve labels the same way (and the head).
+    trusted = np.empty(nj, np.bool_)
+    joints = np.empty(nj, np.int64)
+    for j in range(nj):
+        trusted[j] = seen[j] and (agree[j] or j == 0)
+        joints[j] = j
+    learn_lengths(bone_mean, bone_var, bone_count, distances(meas, trusted, joints, parents),
+                  floor_rel, floor_mm, learn_alpha)  # fmt: skip
+    learn_lengths(pair_mean, pair_var, pair_count, distances(meas, trusted, pair_a, pair_b),
+                  floor_rel, floor_mm, learn_alpha)  # fmt: skip
+    learn_lengths(skip_mean, skip_var, skip_count,
+                  distances(meas, trusted, grandparents, joints), floor_rel, floor_mm,
+                  learn_alpha)  # fmt: skip
+    new_streak = np.empty(nj, np.int64)
+    for j in range(nj):
+        new_streak[j] = streak[j] + 1 if seen[j] else 0
+    bone_sig = length_sigma(bone_mean, bone_var, floor_rel, floor_mm, cap)
+    pair_sig = length_sigma(pair_mean, pair_var, floor_rel, floor_mm, cap)
+    conf, status, conf_mean = joint_confidence(
+        parents, pair_a, pair_b, chir_left, chir_right, pos, seen, sig, noise_mm, bone_mean,
+        bone_sig, pair_mean, pair_sig, axis, chir_weight, cap, agree, new_streak,
+        commit_frames, seen_t, t, long_gap_s, coasting,
+    )  # fmt: skip
+    return pos, new_streak, conf, status, conf_mean, bone_sig, pair_sig, any_seen
