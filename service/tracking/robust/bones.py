@@ -95,13 +95,11 @@ class LengthModel:
         """
         if self._sigma is not None:
             return self._sigma
-        floor = np.maximum(params.bone_floor_rel * self.mean + params.bone_floor_mm,
-                           self.flex * self.mean)  # fmt: skip
-        guess = params.symmetry_rel * self.mean + params.symmetry_mm
-        tol = np.maximum(
-            np.where(self.count > 0, floor, np.maximum(floor, guess)), 3.0 * np.sqrt(self.var)
-        )
-        scale: FloatArray = tol / np.sqrt(2.0 * params.pair_cap)
+        scale: FloatArray = length_sigma(
+            self.mean, self.var, self.count, self.flex, float(params.bone_floor_rel),
+            float(params.bone_floor_mm), float(params.symmetry_rel), float(params.symmetry_mm),
+            float(params.pair_cap),
+        )  # fmt: skip
         self._sigma = scale
         return scale
 
@@ -145,6 +143,31 @@ class LengthModel:
             float(params.bone_floor_mm), float(params.symmetry_rel), float(params.symmetry_mm),
             float(params.learn_alpha(rate_hz)),
         )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def length_sigma(
+    mean: FloatArray,
+    var: FloatArray,
+    count: FloatArray,
+    flex: FloatArray,
+    floor_rel: float,
+    floor_mm: float,
+    guess_rel: float,
+    guess_mm: float,
+    cap: float,
+) -> FloatArray:
+    """(m,) mm: :meth:`LengthModel.sigma`: the tolerance ``max(floor_rel * mean + floor_mm,
+    flex * mean, 3 std)`` (and at least ``guess_rel * mean + guess_mm`` while unmeasured),
+    scaled so that the pair cost caps there."""
+    out = np.empty(mean.shape[0])
+    root = np.sqrt(2.0 * cap)
+    for k in range(mean.shape[0]):
+        floor = max(floor_rel * mean[k] + floor_mm, flex[k] * mean[k])
+        if not count[k] > 0:
+            floor = max(floor, guess_rel * mean[k] + guess_mm)
+        out[k] = max(floor, 3.0 * np.sqrt(var[k])) / root
+    return out
 
 
 @numba.njit(cache=True)

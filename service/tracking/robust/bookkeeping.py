@@ -17,24 +17,13 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from service.tracking.robust.bones import distances, learn_lengths
+from service.tracking.robust.bones import distances, learn_lengths, length_sigma
 from service.tracking.robust.confidence import joint_confidence
 from service.tracking.robust.prediction import keep_bones, update_motion
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
-
-
-@numba.njit(cache=True)
-def length_sigma(mean: FloatArray, var: FloatArray, floor_rel: float, floor_mm: float,
-                 cap: float) -> FloatArray:  # fmt: skip
-    """(m,) mm pair-cost scale of learned lengths: ``LengthModel.sigma`` elementwise."""
-    out = np.empty(mean.shape[0])
-    root = np.sqrt(2.0 * cap)
-    for k in range(mean.shape[0]):
-        out[k] = max(floor_rel * mean[k] + floor_mm, 3.0 * np.sqrt(var[k])) / root
-    return out
 
 
 @numba.njit(cache=True)
@@ -69,12 +58,15 @@ def take_labeling(
     bone_mean: FloatArray,
     bone_var: FloatArray,
     bone_count: FloatArray,
+    bone_flex: FloatArray,
     pair_mean: FloatArray,
     pair_var: FloatArray,
     pair_count: FloatArray,
+    pair_flex: FloatArray,
     skip_mean: FloatArray,
     skip_var: FloatArray,
     skip_count: FloatArray,
+    skip_flex: FloatArray,
     streak: IntArray,
     axis: FloatArray,
     coasting: bool,
@@ -84,6 +76,8 @@ def take_labeling(
     learn_alpha: float,
     floor_rel: float,
     floor_mm: float,
+    guess_rel: float,
+    guess_mm: float,
     noise_mm: float,
     chir_weight: float,
     cap: float,
@@ -125,18 +119,22 @@ def take_labeling(
     for j in range(nj):
         trusted[j] = seen[j] and (agree[j] or j == 0)
         joints[j] = j
-    learn_lengths(bone_mean, bone_var, bone_count, distances(meas, trusted, joints, parents),
-                  floor_rel, floor_mm, learn_alpha)  # fmt: skip
-    learn_lengths(pair_mean, pair_var, pair_count, distances(meas, trusted, pair_a, pair_b),
-                  floor_rel, floor_mm, learn_alpha)  # fmt: skip
-    learn_lengths(skip_mean, skip_var, skip_count,
-                  distances(meas, trusted, grandparents, joints), floor_rel, floor_mm,
-                  learn_alpha)  # fmt: skip
+    learn_lengths(bone_mean, bone_var, bone_count, bone_flex,
+                  distances(meas, trusted, joints, parents), floor_rel, floor_mm, guess_rel,
+                  guess_mm, learn_alpha)  # fmt: skip
+    learn_lengths(pair_mean, pair_var, pair_count, pair_flex,
+                  distances(meas, trusted, pair_a, pair_b), floor_rel, floor_mm, guess_rel,
+                  guess_mm, learn_alpha)  # fmt: skip
+    learn_lengths(skip_mean, skip_var, skip_count, skip_flex,
+                  distances(meas, trusted, grandparents, joints), floor_rel, floor_mm, guess_rel,
+                  guess_mm, learn_alpha)  # fmt: skip
     new_streak = np.empty(nj, np.int64)
     for j in range(nj):
         new_streak[j] = streak[j] + 1 if seen[j] else 0
-    bone_sig = length_sigma(bone_mean, bone_var, floor_rel, floor_mm, cap)
-    pair_sig = length_sigma(pair_mean, pair_var, floor_rel, floor_mm, cap)
+    bone_sig = length_sigma(bone_mean, bone_var, bone_count, bone_flex, floor_rel, floor_mm,
+                            guess_rel, guess_mm, cap)  # fmt: skip
+    pair_sig = length_sigma(pair_mean, pair_var, pair_count, pair_flex, floor_rel, floor_mm,
+                            guess_rel, guess_mm, cap)  # fmt: skip
     conf, status, conf_mean = joint_confidence(
         parents, pair_a, pair_b, chir_left, chir_right, pos, seen, sig, noise_mm, bone_mean,
         bone_sig, pair_mean, pair_sig, axis, chir_weight, cap, agree, new_streak,

@@ -702,9 +702,10 @@ class RobustTracker:
                 midx, markers, ids, pred, sig, head_pos, head_rot, agree, t, tp.parents,
                 tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
                 self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known,
-                m.last_id, bn.mean, bn.var, bn.count, pr.mean, pr.var, pr.count, sk.mean,
-                sk.var, sk.count, subj.streak, axis, subj.coasting, p.damping_s,
-                max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.noise_mm,
+                m.last_id, bn.mean, bn.var, bn.count, bn.flex, pr.mean, pr.var, pr.count,
+                pr.flex, sk.mean, sk.var, sk.count, sk.flex, subj.streak, axis, subj.coasting,
+                p.damping_s, max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm,
+                p.symmetry_rel, p.symmetry_mm, p.noise_mm,
                 p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s,
                 KEEP_BONES_ITERATIONS,
             )

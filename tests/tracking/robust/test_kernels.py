@@ -323,7 +323,10 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
     jidx = np.arange(nj, dtype=np.int64)
     p = Params()
     ma = MotionModel.empty(nj)
-    lengths_a = [LengthModel.from_reference(rng.uniform(100, 400, n)) for n in (nj, 1, nj)]
+    lengths_a = [
+        LengthModel.from_reference(rng.uniform(100, 400, n), rng.choice([0.0, 0.35], n))
+        for n in (nj, 1, nj)
+    ]
     mb, lengths_b = copy.deepcopy(ma), copy.deepcopy(lengths_a)
     streak_a = np.zeros(nj, np.int64)
     streak_b = streak_a.copy()
@@ -366,10 +369,10 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
             midx, markers, ids, pred, sig, head, rot, agree, t, par, topo.child_start,
             topo.child_list, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, gp,
             ma.t, ma.vel, ma.seen_pos, ma.seen_t, ma.innov, ma.offset, ma.known, ma.last_id,
-            ba.mean, ba.var, ba.count, pa.mean, pa.var, pa.count, sa.mean, sa.var, sa.count,
-            streak_a, axis, coasting, p.damping_s, max(alpha, 0.05), alpha, p.bone_floor_rel,
-            p.bone_floor_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
-            p.long_gap_s, 2,
+            ba.mean, ba.var, ba.count, ba.flex, pa.mean, pa.var, pa.count, pa.flex, sa.mean,
+            sa.var, sa.count, sa.flex, streak_a, axis, coasting, p.damping_s, max(alpha, 0.05),
+            alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.noise_mm,
+            p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2,
         )  # fmt: skip
         ma.pos, ma.t = pos, t
         assert any_seen == bool(seen[1:].any())
@@ -474,3 +477,23 @@ def test_tabulated_exclusive_solve_equals_re_solving_each_branch(seed: int) -> N
         want = _exclusive_reference(topo, prob, depth)
         np.testing.assert_array_equal(got[0], want[0])
         assert got[1] == want[1] or (np.isnan(got[1]) and np.isnan(want[1]))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_length_sigma_matches_the_numpy_formula(seed: int) -> None:
+    from service.tracking.robust.bones import length_sigma
+    from service.tracking.robust.params import Params
+
+    rng = np.random.default_rng(seed)
+    p = Params()
+    mean = rng.uniform(0, 500, 9)
+    var = np.where(rng.random(9) < 0.5, rng.uniform(0, 900, 9), 0.0)
+    count = np.where(rng.random(9) < 0.6, rng.integers(1, 9, 9), 0).astype(np.float64)
+    flex = rng.choice([0.0, 0.35], 9)
+    floor = np.maximum(p.bone_floor_rel * mean + p.bone_floor_mm, flex * mean)
+    guess = p.symmetry_rel * mean + p.symmetry_mm
+    tol = np.maximum(np.where(count > 0, floor, np.maximum(floor, guess)), 3.0 * np.sqrt(var))
+    want = tol / np.sqrt(2.0 * p.pair_cap)
+    got = length_sigma(mean, var, count, flex, p.bone_floor_rel, p.bone_floor_mm,
+                       p.symmetry_rel, p.symmetry_mm, p.pair_cap)  # fmt: skip
+    np.testing.assert_array_equal(got, want)
