@@ -125,9 +125,15 @@ def take_labeling(
     learn_lengths(pair_mean, pair_var, pair_count, pair_flex,
                   distances(meas, trusted, pair_a, pair_b), floor_rel, floor_mm, guess_rel,
                   guess_mm, learn_alpha)  # fmt: skip
-    learn_lengths(skip_mean, skip_var, skip_count, skip_flex,
-                  distances(meas, trusted, grandparents, joints), floor_rel, floor_mm, guess_rel,
-                  guess_mm, learn_alpha)  # fmt: skip
+    # A grandparent distance only with the parent between them trusted too: without it nothing
+    # checks that the two markers belong to one limb (a mislabeled start taught a
+    # wrist-to-fingertip distance of the other arm).
+    skips = distances(meas, trusted, grandparents, joints)
+    for j in range(1, nj):
+        if not trusted[max(parents[j], 0)]:
+            skips[j] = np.nan
+    learn_lengths(skip_mean, skip_var, skip_count, skip_flex, skips, floor_rel, floor_mm,
+                  guess_rel, guess_mm, learn_alpha)  # fmt: skip
     new_streak = np.empty(nj, np.int64)
     for j in range(nj):
         new_streak[j] = streak[j] + 1 if seen[j] else 0

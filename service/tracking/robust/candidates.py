@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.chains import pair_cost
 from service.tracking.robust.prediction import keep_bones
 from service.tracking.robust.topology import Topology
 
@@ -230,3 +231,42 @@ def tracking_candidates(
         for a in range(1, k1):
             csig[j, a] = noise_mm
     return cidx, cpos, csig, unary, recent
+
+
+@numba.njit(cache=True)
+def skip_evidence(
+    cidx: IntArray,
+    cpos: FloatArray,
+    unary: FloatArray,
+    pred: FloatArray,
+    sigma: FloatArray,
+    recent: BoolArray,
+    parents: IntArray,
+    grandparents: IntArray,
+    skip_len: FloatArray,
+    skip_sig: FloatArray,
+    skip_known: BoolArray,
+    noise_mm: float,
+    dangle: float,
+    cap: float,
+) -> None:
+    """A candidate of a joint whose parent is occluded, judged by its grandparent (in place).
+
+    With the parent unseen the bone to it says nothing, and a leaf's marker paid exactly what
+    "not seen" costs (the grown prediction term at its cap plus one dangling bone): a foot
+    marker back at its prediction while the ankle stays hidden was never taken. Its distance
+    to the grandparent (seen last frame, away from the head: the neck bends) against the
+    learned grandparent distance replaces the dangle: ``unary += pair cost - dangle``, so a
+    marker that fits gains up to the dangle and one that does not pays up to the cap.
+    """
+    nj, k1 = cidx.shape
+    for j in range(1, nj):
+        p = parents[j]
+        g = grandparents[j]
+        if recent[j] or p <= 0 or recent[p] or g <= 0 or not recent[g] or not skip_known[j]:
+            continue
+        for a in range(1, k1):
+            if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
+                continue
+            c = pair_cost(cpos[j, a], noise_mm, pred[g], sigma[g], skip_len[j], skip_sig[j], cap)
+            unary[j, a] += c - dangle

@@ -36,7 +36,7 @@ from service.tracking.robust.bones import (
     reference_lengths,
 )
 from service.tracking.robust.bookkeeping import take_labeling
-from service.tracking.robust.candidates import tracking_candidates
+from service.tracking.robust.candidates import skip_evidence, tracking_candidates
 from service.tracking.robust.confidence import (
     near_joint_bits,
     total_labeling_cost,
@@ -493,6 +493,9 @@ class RobustTracker:
             p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost, p.unary_cap, p.id_bonus,
             p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS, head_pos, head_sig, p.noise_mm,
         )  # fmt: skip
+        sk = subj.skips
+        skip_evidence(cidx, cpos, unary, pred, sig, recent, tp.parents, self._gp, sk.mean,
+                      sk.sigma(p), sk.count > 0, p.noise_mm, p.dangle_cost, p.pair_cap)  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         occluded = np.isfinite(subj.motion.seen_t) & ~recent
@@ -746,6 +749,13 @@ class RobustTracker:
         )  # fmt: skip
         return cost
 
+    def _skip_lengths(self, pos: FloatArray, seen: BoolArray) -> FloatArray:
+        """(J,) mm each joint's distance to its grandparent, where the parent between them is
+        seen too (NaN elsewhere), as :func:`bookkeeping.take_labeling` learns them."""
+        d: FloatArray = distances(pos, seen, self._gp, self._joint_idx)
+        d[~seen[np.maximum(self.topo.parents, 0)]] = np.nan
+        return d
+
     def _finish_free(
         self,
         subj: _Subject,
@@ -827,7 +837,7 @@ class RobustTracker:
         subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror)
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
-        subj.skips.commit(distances(pos, seen, self._gp, self._joint_idx))
+        subj.skips.commit(self._skip_lengths(pos, seen))
         subj.pairs.commit(
             np.where(pb, np.linalg.norm(pos[t_.pair_a] - pos[t_.pair_b], axis=1), np.nan)
         )

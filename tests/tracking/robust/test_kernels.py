@@ -357,7 +357,9 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         bb, pb, sb = lengths_b
         bb.learn(distances(meas, trusted, jidx, par), p, 120.0)
         pb.learn(distances(meas, trusted, topo.pair_a, topo.pair_b), p, 120.0)
-        sb.learn(distances(meas, trusted, gp, jidx), p, 120.0)
+        skips = distances(meas, trusted, gp, jidx)
+        skips[~trusted[np.maximum(par, 0)]] = np.nan  # only with the parent trusted too
+        sb.learn(skips, p, 120.0)
         streak_b = np.where(seen, streak_b + 1, 0)
         want = joint_confidence(
             par, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, mb.pos, seen, sig,

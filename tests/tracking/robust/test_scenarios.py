@@ -220,3 +220,19 @@ def test_a_joint_unseen_at_the_start_is_acquired_though_shorter_than_its_twin() 
     robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.99
     assert robust.longest_wrong <= 3
+
+
+@pytest.mark.parametrize(
+    ("scenario", "joint", "parent"), [("walk", "l_foot", "l_ankle"), ("wave", "r_hand", "r_wrist")]
+)
+def test_a_marker_back_while_its_parent_stays_hidden_is_taken(
+    scenario: str, joint: str, parent: str
+) -> None:
+    """The leaf comes back 0.5 s into a 2 s gap of its parent: its distance to the grandparent
+    tells it from a stray marker (before, it waited for the parent)."""
+    items, rate = _synth(scenario, 5.0)
+    items = _hide(items, {parent}, range(int(1.5 * rate), int(3.5 * rate)))
+    items = _hide(items, {joint}, range(int(1.5 * rate), int(2.0 * rate)))
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.995
+    assert robust.longest_wrong <= 3
