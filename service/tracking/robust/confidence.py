@@ -143,6 +143,42 @@ def valid_rows(markers: FloatArray) -> BoolArray:
 
 
 @numba.njit(cache=True)
+def clean_markers(markers: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """``markers`` (n, 3) with invalid rows (:func:`valid_rows`) zeroed, and the valid mask."""
+    valid = valid_rows(markers)
+    out = np.empty_like(markers)
+    for i in range(markers.shape[0]):
+        for c in range(3):
+            out[i, c] = markers[i, c] if valid[i] else 0.0
+    return out, valid
+
+
+@numba.njit(cache=True)
+def finite_bodies(pos: FloatArray, rot: FloatArray, n: int) -> BoolArray:
+    """(n,) 6DOF bodies whose position (n, 3) and rotation (n, 3, 3) are all finite."""
+    out = np.empty(n, np.bool_)
+    for k in range(n):
+        ok = True
+        for c in range(3):
+            ok = ok and np.isfinite(pos[k, c])
+            for r in range(3):
+                ok = ok and np.isfinite(rot[k, c, r])
+        out[k] = ok
+    return out
+
+
+@numba.njit(cache=True)
+def labeled_mask(n: int, marker_index: IntArray) -> BoolArray:
+    """(n,) markers some row of ``marker_index`` (S, J) holds (-1: none)."""
+    out = np.zeros(n, np.bool_)
+    for s in range(marker_index.shape[0]):
+        for j in range(marker_index.shape[1]):
+            if marker_index[s, j] >= 0:
+                out[marker_index[s, j]] = True
+    return out
+
+
+@numba.njit(cache=True)
 def total_labeling_cost(
     parents: IntArray,
     pair_a: IntArray,

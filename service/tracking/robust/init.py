@@ -16,7 +16,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.confidence import within_reach
 from service.tracking.robust.params import Params
+from service.tracking.robust.solver import _exclusive
 from service.tracking.robust.topology import Topology
 from service.tracking.skeleton import Skeleton
 
@@ -327,3 +329,73 @@ def prune_implausible(
         for j in np.flatnonzero(bad):
             out[topo.paths[:, j] > 0] = -1  # j and its subtree
     return out
+
+
+@numba.njit(cache=True)
+def reid_labeling(
+    markers: FloatArray,
+    available: BoolArray,
+    head: FloatArray,
+    paths: FloatArray,
+    parents: IntArray,
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    pair_a: IntArray,
+    pair_b: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    prior: FloatArray,
+    prior_sig: FloatArray,
+    frame: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    pair_len: FloatArray,
+    pair_sig: FloatArray,
+    axis: FloatArray,
+    bone_dir: FloatArray,
+    dir_weight: float,
+    dangle: float,
+    miss_cost: float,
+    prior_cap: float,
+    kmax: int,
+    noise_mm: float,
+    chir_weight: float,
+    cap: float,
+    tracked: IntArray,
+    seen_t: FloatArray,
+    untracked_before: float,
+) -> tuple[IntArray, bool]:
+    """A committed subject's state-free labeling (J,) (marker index, -1 unseen; head -1).
+
+    The markers within reach of the head (:func:`confidence.within_reach`), candidates at the
+    learned bone lengths +- 1.5 tolerances (:func:`free_candidates`), the exclusive solve with
+    greedy duplicate resolution. Also whether a joint without a track (``seen_t`` before
+    ``untracked_before``) that both labelings see is labeled otherwise than in ``tracked``.
+    """
+    near = within_reach(markers, available, head, paths, bone_len, bone_sig)
+    nj = parents.shape[0]
+    lo = np.empty(nj)
+    hi = np.empty(nj)
+    root = np.sqrt(2.0 * cap)
+    for j in range(nj):
+        tol = 1.5 * bone_sig[j] * root
+        lo[j] = max(bone_len[j] - tol, 0.0)
+        hi[j] = bone_len[j] + tol
+    cidx, cpos, csig, unary = free_candidates(
+        markers, near, head, parents, prior, prior_sig, frame, lo, hi, miss_cost, prior_cap, kmax
+    )
+    csig[0, 0] = noise_mm
+    slots, _ = _exclusive(order, child_start, child_list, torso, free_roots, parents, pair_a,
+                          pair_b, chir_left, chir_right, cidx, cpos, csig, unary, bone_len,
+                          bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis, chir_weight,
+                          dangle, cap, 0)  # fmt: skip
+    out = np.empty(nj, np.int64)
+    differs = False
+    for j in range(nj):
+        out[j] = cidx[j, slots[j]] if j > 0 else -1
+        if j > 0 and seen_t[j] < untracked_before and tracked[j] >= 0 and out[j] >= 0:
+            differs = differs or out[j] != tracked[j]
+    return out, differs

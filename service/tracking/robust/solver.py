@@ -273,6 +273,23 @@ def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
 
 
 @numba.njit(cache=True)
+def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int) -> IntArray:
+    """(J,) marker index per joint of ``subject`` (-1: not seen), markers already ``owned``
+    (n,) by another subject dropped (an unresolved cross-subject conflict: the first wins);
+    the rest become the subject's in ``owned`` (in place)."""
+    nj = slots.shape[0]
+    out = np.empty(nj, np.int64)
+    for j in range(nj):
+        m = cidx[j, slots[j]]
+        if m >= 0 and owned[m] >= 0:
+            m = -1
+        elif m >= 0:
+            owned[m] = subject
+        out[j] = m
+    return out
+
+
+@numba.njit(cache=True)
 def _duplicate_pair(cidx: IntArray, slots: IntArray) -> tuple[int, int]:
     """The first two joints (j < k) whose slots hold the same marker, else (-1, -1)."""
     nj = slots.shape[0]

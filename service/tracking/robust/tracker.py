@@ -38,10 +38,11 @@ from service.tracking.robust.bones import (
 from service.tracking.robust.bookkeeping import take_labeling
 from service.tracking.robust.candidates import skip_evidence, tracking_candidates
 from service.tracking.robust.confidence import (
+    clean_markers,
+    finite_bodies,
+    labeled_mask,
     near_joint_bits,
     total_labeling_cost,
-    valid_rows,
-    within_reach,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
@@ -50,6 +51,7 @@ from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
     assigned_markers,
+    claim_markers,
     solve_exclusive,
     solve_subjects,
 )
@@ -174,8 +176,7 @@ class RobustTracker:
         ids = np.asarray(frame.marker_ids, dtype=np.int64).reshape(-1)
         if ids.shape[0] != markers.shape[0]:
             ids = np.arange(markers.shape[0], dtype=np.int64)
-        valid = valid_rows(markers)
-        markers = np.where(valid[:, None], markers, 0.0)
+        markers, valid = clean_markers(markers)
         prev_t = self._t_prev
         t = self._clock(frame)
         # A lost or late frame (or a pause of the source) widens the prediction step: every
@@ -211,15 +212,10 @@ class RobustTracker:
         depth = [MAX_BRANCH_DEPTH if a[0].committed or a[0].lying else 0 for a in active]
         slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap, depth)
         owned = np.full(markers.shape[0], -1, np.int64)
-        labels = []
-        for s, (prob, sl) in enumerate(zip(problems, slots, strict=True)):
-            midx = assigned_markers(prob, sl).copy()
-            for j, m in enumerate(midx.tolist()):
-                if m >= 0 and owned[m] >= 0:  # unresolved cross-subject conflict: first wins
-                    midx[j] = -1
-                elif m >= 0:
-                    owned[m] = s
-            labels.append(midx)
+        labels = [
+            claim_markers(prob.cidx, sl, owned, s)
+            for s, (prob, sl) in enumerate(zip(problems, slots, strict=True))
+        ]
         results: list[SubjectResult] = []
         reinit = self._restarts - restarts_before
         for s, (subj, pos, rot, pred, sig) in enumerate(active):
@@ -239,9 +235,9 @@ class RobustTracker:
                     self._subjects.pop(body_id)
                     continue
                 results.append(self._absent_result(subj, t))
-        labeled = np.zeros(markers.shape[0], np.bool_)
-        for r in results:
-            labeled[r.marker_index[r.marker_index >= 0]] = True
+        nj = self.topo.n_joints
+        held = np.stack([r.marker_index for r in results]) if results else np.zeros((0, nj))
+        labeled = labeled_mask(markers.shape[0], held.astype(np.int64))
         self._note_coexisting(results, markers, ids, valid & ~labeled)
         return TrackResult(
             frame=int(frame.frame),
@@ -305,8 +301,7 @@ class RobustTracker:
         bpos = np.asarray(frame.body_positions, dtype=np.float64).reshape(-1, 3)
         brot = np.asarray(frame.body_rotations, dtype=np.float64).reshape(-1, 3, 3)
         n = min(bids.shape[0], bpos.shape[0], brot.shape[0])
-        ok = np.isfinite(bpos[:n]).all(axis=1) & np.isfinite(brot[:n]).all(axis=(1, 2))
-        finite: list[bool] = np.asarray(ok).tolist()
+        finite: list[bool] = finite_bodies(bpos, brot, n).tolist()
         for k, b in enumerate(bids[:n].tolist()):
             if self.head_ids is not None and b not in self.head_ids:
                 continue
@@ -641,19 +636,15 @@ class RobustTracker:
         reinit = 0
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
-        near = within_reach(markers, available, head_pos, self.topo.paths, subj.bones.mean,
-                            subj.bones.sigma(p))  # fmt: skip
-        fprob = self._free_problem(subj, markers, near, head_pos, head_rot)
-        fslots, _ = solve_exclusive(self.topo, fprob, p.chirality_cost, p.pair_cap, depth=0)
-        fidx = assigned_markers(fprob, fslots)
-        fidx[0] = -1
+        fidx, new_differs = self._reid_labeling(subj, markers, available, midx, head_pos,
+                                                head_rot, axis, t)  # fmt: skip
         # Joints without a track that take markers this frame carry no information about
         # which marker is which (ankle and foot of a leg coming into view, the tips of two
         # hands held together): the state-free solve decides for them (it has the start
         # pose's bone directions and the left/right prior), where that holds each marker once.
-        new = (subj.motion.seen_t < t - p.lost_after_s) & (midx >= 0) & (fidx >= 0)
-        new[0] = False
-        if new.any() and not np.array_equal(fidx[new], midx[new]):
+        if new_differs:
+            new = (subj.motion.seen_t < t - p.lost_after_s) & (midx >= 0) & (fidx >= 0)
+            new[0] = False
             cand = midx.copy()
             cand[new] = fidx[new]
             held = cand[cand >= 0]
@@ -730,6 +721,36 @@ class RobustTracker:
             joint_confidence=conf,
         )
         return res, reinit
+
+    def _reid_labeling(
+        self,
+        subj: _Subject,
+        markers: FloatArray,
+        available: BoolArray,
+        midx: IntArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        axis: FloatArray,
+        t: float,
+    ) -> tuple[IntArray, bool]:
+        """The state-free labeling of a committed subject (the mean pose in the head's yaw
+        frame, the learned lengths) in one compiled call (:func:`init.reid_labeling`)."""
+        p, tp = self.params, self.topo
+        yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
+        head_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
+        prior = head_pos + subj.pose @ yaw.T
+        subj.lying = False
+        fidx: IntArray
+        differs: bool
+        fidx, differs = free.reid_labeling(
+            markers, available, head_pos, tp.paths, tp.parents, tp.order, tp.child_start,
+            tp.child_list, tp.torso, tp.free_roots, tp.pair_a, tp.pair_b, tp.chir_left,
+            tp.chir_right, prior, self._prior_sig, yaw, subj.bones.mean, subj.bones.sigma(p),
+            subj.pairs.mean, subj.pairs.sigma(p), axis, head_dir, p.direction_weight,
+            p.dangle_cost, p.miss_cost, free.PRIOR_CAP, p.kmax_free, p.noise_mm,
+            p.chirality_cost, p.pair_cap, midx, subj.motion.seen_t, t - p.lost_after_s,
+        )  # fmt: skip
+        return fidx, differs
 
     def _labeling_cost(
         self,

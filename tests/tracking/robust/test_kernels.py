@@ -499,3 +499,51 @@ def test_length_sigma_matches_the_numpy_formula(seed: int) -> None:
     got = length_sigma(mean, var, count, flex, p.bone_floor_rel, p.bone_floor_mm,
                        p.symmetry_rel, p.symmetry_mm, p.pair_cap)  # fmt: skip
     np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_frame_glue_kernels_match_numpy(seed: int) -> None:
+    """Marker cleaning, body checks, cross-subject claims and the labeled mask against the
+    numpy expressions they replace."""
+    from service.tracking.robust.confidence import (
+        clean_markers,
+        finite_bodies,
+        labeled_mask,
+        valid_rows,
+    )
+    from service.tracking.robust.solver import claim_markers
+
+    rng = np.random.default_rng(seed)
+    markers = rng.normal(0, 500, (9, 3))
+    markers[rng.random((9, 3)) < 0.1] = np.nan
+    markers[rng.random((9, 3)) < 0.05] = 1e8
+    got, valid = clean_markers(markers)
+    np.testing.assert_array_equal(valid, valid_rows(markers))
+    np.testing.assert_array_equal(got, np.where(valid[:, None], markers, 0.0))
+    bpos = rng.normal(size=(4, 3))
+    brot = rng.normal(size=(4, 3, 3))
+    bpos[rng.random((4, 3)) < 0.1] = np.inf
+    brot[rng.random((4, 3, 3)) < 0.05] = np.nan
+    want = np.isfinite(bpos[:3]).all(axis=1) & np.isfinite(brot[:3]).all(axis=(1, 2))
+    np.testing.assert_array_equal(finite_bodies(bpos, brot, 3), want)
+    owned = np.full(9, -1, np.int64)
+    ref_owned = owned.copy()
+    rows = []
+    for s in range(3):
+        cidx = np.where(rng.random((5, 4)) < 0.7, rng.integers(0, 9, (5, 4)), -1)
+        slots = rng.integers(0, 4, 5)
+        midx = cidx[np.arange(5), slots].copy()
+        for j, m in enumerate(midx.tolist()):  # the former loop of RobustTracker._update
+            if m >= 0 and ref_owned[m] >= 0:
+                midx[j] = -1
+            elif m >= 0:
+                ref_owned[m] = s
+        got_idx = claim_markers(cidx, slots, owned, s)
+        np.testing.assert_array_equal(got_idx, midx)
+        np.testing.assert_array_equal(owned, ref_owned)
+        rows.append(got_idx)
+    held = np.stack(rows)
+    mask = np.zeros(9, np.bool_)
+    for r in rows:
+        mask[r[r >= 0]] = True
+    np.testing.assert_array_equal(labeled_mask(9, held), mask)

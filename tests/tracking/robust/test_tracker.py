@@ -152,3 +152,41 @@ def test_a_returning_distal_marker_goes_to_the_child_it_fits() -> None:
     right = midx.copy()
     right[foot] = -1
     assert np.array_equal(tracker._bridge(subj, right, markers, head), right)
+
+
+@pytest.mark.parametrize("scenario", ["stress", "arm-occlusion", "two-people"])
+def test_compiled_reid_labeling_equals_the_state_free_problem_solved_step_by_step(
+    scenario: str,
+) -> None:
+    """The one-call re-identification labeling against the state-free problem built in Python
+    (``_free_problem``), solved greedily and read back marker by marker, on every frame."""
+    from service.tracking.robust.confidence import within_reach
+    from service.tracking.robust.solver import assigned_markers, solve_exclusive
+
+    items, rate = source_items(f"synth:{scenario}", seconds=3.0, seed=2)
+    tracker = RobustTracker(load_skeleton("paper-19"), rate_hz=rate)
+    calls = 0
+    original = tracker._reid_labeling
+
+    def checked(subj, markers, available, midx, head_pos, head_rot, axis, t):  # type: ignore[no-untyped-def]
+        nonlocal calls
+        got, differs = original(subj, markers, available, midx, head_pos, head_rot, axis, t)
+        p = tracker.params
+        near = within_reach(markers, available, head_pos, tracker.topo.paths, subj.bones.mean,
+                            subj.bones.sigma(p))  # fmt: skip
+        prob = tracker._free_problem(subj, markers, near, head_pos, head_rot)
+        slots, _ = solve_exclusive(tracker.topo, prob, p.chirality_cost, p.pair_cap, depth=0)
+        want = assigned_markers(prob, slots)
+        want[0] = -1
+        np.testing.assert_array_equal(got, want)
+        new = (subj.motion.seen_t < t - p.lost_after_s) & (midx >= 0) & (want >= 0)
+        new[0] = False
+        assert differs == bool(new.any() and not np.array_equal(want[new], midx[new]))
+        calls += 1
+        return got, differs
+
+    tracker._reid_labeling = checked  # type: ignore[method-assign]
+    for it in items:
+        res = tracker.update(it.inputs)
+        assert "error" not in res.info, res.info  # update() catches a failed comparison
+    assert calls >= len(items) // 2
