@@ -26,6 +26,41 @@ BoolArray = NDArray[np.bool_]
 
 
 @numba.njit(cache=True)
+def smallest_k(keys: FloatArray, k: int, out: IntArray) -> int:
+    """Indices of the ``k`` smallest finite ``keys`` in ascending order, into ``out`` (>= k):
+    their count, or -1 when two finite keys met on the way are equal.
+
+    Without ties the ascending order is unique, so this is what ``np.argsort`` gives, in one
+    pass instead of a sort per joint; on a tie (two markers at one position) the caller sorts
+    with ``np.argsort`` as before, so that its order of equal keys is kept.
+    """
+    if k <= 0:
+        return 0
+    cnt = 0
+    for i in range(keys.shape[0]):
+        x = keys[i]
+        if not np.isfinite(x):
+            continue
+        if cnt == k:
+            worst = keys[out[k - 1]]
+            if x > worst:
+                continue
+            if x == worst:
+                return -1
+            r = k - 1
+        else:
+            r = cnt
+            cnt += 1
+        while r > 0 and keys[out[r - 1]] > x:
+            out[r] = out[r - 1]
+            r -= 1
+        if r > 0 and keys[out[r - 1]] == x:
+            return -1
+        out[r] = i
+    return cnt
+
+
+@numba.njit(cache=True)
 def select_candidates(
     markers: FloatArray,
     marker_ids: IntArray,
@@ -57,6 +92,7 @@ def select_candidates(
     csig = np.zeros((nj, k1))
     unary = np.full((nj, k1), np.inf)
     keys = np.empty(n)
+    order = np.empty(max(n, 1), np.int64)
     for j in range(nj):
         cpos[j, 0, :] = pred[j]
         csig[j, 0] = sigma[j]
@@ -73,8 +109,11 @@ def select_candidates(
                 keys[i] = d2 - (1e12 if same else 0.0)
             else:
                 keys[i] = np.inf
-        order = np.argsort(keys)
-        for r in range(min(kmax, n)):
+        count = smallest_k(keys, min(kmax, n), order)
+        if count < 0:
+            order = np.argsort(keys)
+            count = min(kmax, n)
+        for r in range(count):
             i = order[r]
             if not np.isfinite(keys[i]):
                 break

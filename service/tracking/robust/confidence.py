@@ -168,14 +168,11 @@ def finite_bodies(pos: FloatArray, rot: FloatArray, n: int) -> BoolArray:
 
 
 @numba.njit(cache=True)
-def labeled_mask(n: int, marker_index: IntArray) -> BoolArray:
-    """(n,) markers some row of ``marker_index`` (S, J) holds (-1: none)."""
-    out = np.zeros(n, np.bool_)
-    for s in range(marker_index.shape[0]):
-        for j in range(marker_index.shape[1]):
-            if marker_index[s, j] >= 0:
-                out[marker_index[s, j]] = True
-    return out
+def mark_labeled(labeled: BoolArray, marker_index: IntArray) -> None:
+    """Set ``labeled`` (n,) at the markers ``marker_index`` (J,) holds (-1: none), in place."""
+    for j in range(marker_index.shape[0]):
+        if marker_index[j] >= 0:
+            labeled[marker_index[j]] = True
 
 
 @numba.njit(cache=True)

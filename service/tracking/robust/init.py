@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.candidates import smallest_k
 from service.tracking.robust.confidence import within_reach
 from service.tracking.robust.params import Params
 from service.tracking.robust.solver import _exclusive
@@ -218,6 +219,7 @@ def free_candidates(
     cpos[0, 0, :] = head
     unary[0, 0] = 0.0
     keys = np.empty(n)
+    order = np.empty(max(n, 1), np.int64)
     for j in range(1, nj):
         p = parents[j]
         cpos[j, 0, :] = prior[j]
@@ -250,8 +252,11 @@ def free_candidates(
                     t /= prior_sig[j, ax]
                     d2 += t * t
                 keys[i] = d2
-        order = np.argsort(keys)
-        for r in range(min(kmax, n)):
+        count = smallest_k(keys, min(kmax, n), order)
+        if count < 0:
+            order = np.argsort(keys)
+            count = min(kmax, n)
+        for r in range(count):
             i = order[r]
             if not np.isfinite(keys[i]):
                 break

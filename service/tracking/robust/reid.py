@@ -80,3 +80,13 @@ def _any_move(tracked: IntArray, free_: IntArray) -> bool:
             if free_[k] == m and k != j:
                 return True
     return False
+
+
+@numba.njit(cache=True)
+def any_returning(labels: IntArray, seen_t: NDArray[np.float64], t_prev: float) -> bool:
+    """Whether a joint other than the head takes a marker (``labels`` (J,) >= 0) while it was
+    not measured in the last frame processed (``seen_t < t_prev``)."""
+    for j in range(1, labels.shape[0]):  # noqa: SIM110 (a loop compiles; any(generator) not)
+        if labels[j] >= 0 and seen_t[j] < t_prev:
+            return True
+    return False

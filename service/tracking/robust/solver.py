@@ -290,6 +290,23 @@ def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int
 
 
 @numba.njit(cache=True)
+def _first_conflict(held: IntArray) -> tuple[int, int, int]:
+    """The first marker (subject by subject, joint by joint) of ``held`` (S, J) that an
+    earlier subject holds too: (that subject, this subject, marker), else (-1, -1, -1)."""
+    ns, nj = held.shape
+    for s in range(ns):
+        for j in range(nj):
+            m = held[s, j]
+            if m < 0:
+                continue
+            for r in range(s):
+                for k in range(nj):
+                    if held[r, k] == m:
+                        return r, s, m
+    return -1, -1, -1
+
+
+@numba.njit(cache=True)
 def _duplicate_pair(cidx: IntArray, slots: IntArray) -> tuple[int, int]:
     """The first two joints (j < k) whose slots hold the same marker, else (-1, -1)."""
     nj = slots.shape[0]
@@ -659,22 +676,11 @@ def solve_subjects(
         solve_exclusive(topo, p, chir_weight, cap, d) for p, d in zip(problems, depth, strict=True)
     ]
     probs = list(problems)
-    for _ in range(4 * len(problems)):
-        owner: dict[int, int] = {}
-        conflict: tuple[int, int, int] | None = None
-        for s, (slots, _) in enumerate(sols):
-            for m in assigned_markers(probs[s], slots).tolist():
-                if m < 0:
-                    continue
-                if m in owner and owner[m] != s:
-                    conflict = (owner[m], s, m)
-                    break
-                owner[m] = s
-            if conflict:
-                break
-        if conflict is None:
+    for _ in range(4 * len(problems) if len(problems) > 1 else 0):  # one subject: no conflict
+        held = np.stack([assigned_markers(probs[s], sl) for s, (sl, _) in enumerate(sols)])
+        s1, s2, m = (int(v) for v in _first_conflict(held))
+        if s1 < 0:
             break
-        s1, s2, m = conflict
         p1, p2 = forbid_marker(probs[s1], m), forbid_marker(probs[s2], m)
         a1 = solve_exclusive(topo, p1, chir_weight, cap, depth[s1])
         a2 = solve_exclusive(topo, p2, chir_weight, cap, depth[s2])

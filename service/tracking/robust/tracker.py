@@ -40,13 +40,13 @@ from service.tracking.robust.candidates import skip_evidence, tracking_candidate
 from service.tracking.robust.confidence import (
     clean_markers,
     finite_bodies,
-    labeled_mask,
+    mark_labeled,
     near_joint_bits,
     total_labeling_cost,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
-from service.tracking.robust.reid import relabelings
+from service.tracking.robust.reid import any_returning, relabelings
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
@@ -219,11 +219,12 @@ class RobustTracker:
         results: list[SubjectResult] = []
         reinit = self._restarts - restarts_before
         for s, (subj, pos, rot, pred, sig) in enumerate(active):
-            others = (owned >= 0) & (owned != s)
             if subj.committed:
-                res, n = self._finish_tracking(
-                    subj, labels[s], markers, ids, valid & ~others, pos, rot, pred, sig, t
-                )
+                # Markers another subject holds are not this one's (alone: none are).
+                others = (owned >= 0) & (owned != s) if len(active) > 1 else None
+                available = valid if others is None else valid & ~others
+                res, n = self._finish_tracking(subj, labels[s], markers, ids, available, pos,
+                                               rot, pred, sig, t, problems[s].axis)  # fmt: skip
                 reinit += n
             else:
                 res = self._finish_free(subj, labels[s], markers, pos, rot, t, dt)
@@ -235,27 +236,28 @@ class RobustTracker:
                     self._subjects.pop(body_id)
                     continue
                 results.append(self._absent_result(subj, t))
-        nj = self.topo.n_joints
-        held = np.stack([r.marker_index for r in results]) if results else np.zeros((0, nj))
-        labeled = labeled_mask(markers.shape[0], held.astype(np.int64))
-        self._note_coexisting(results, markers, ids, valid & ~labeled)
+        labeled = np.zeros(markers.shape[0], np.bool_)
+        for r in results:
+            mark_labeled(labeled, r.marker_index)
+        unlabeled = np.flatnonzero(valid & ~labeled).astype(np.int64, copy=False)
+        self._note_coexisting(results, markers, ids, unlabeled)
         return TrackResult(
             frame=int(frame.frame),
             subjects=results,
-            unlabeled=np.flatnonzero(~labeled & valid).astype(np.int64),
+            unlabeled=unlabeled,
             reinitializations=reinit,
         )
 
     def _note_coexisting(
-        self, results: list[SubjectResult], markers: FloatArray, ids: IntArray, free_: BoolArray
+        self, results: list[SubjectResult], markers: FloatArray, ids: IntArray, idx: IntArray
     ) -> None:
         """Remember, per subject, which unlabeled marker ids sat near which measured joints.
 
         Such a marker coexisted with the joint's own marker, so it is not that joint's marker
         (a spare marker of the set, a reflection): when the joint is occluded it may not take
         it. A returning marker comes back under a new id, so this never blocks re-acquisition.
+        ``idx``: the valid markers no subject labeled.
         """
-        idx = np.flatnonzero(free_)
         for r in results:
             subj = self._subjects.get(r.body_id)
             if subj is None or not subj.committed:
@@ -521,11 +523,11 @@ class RobustTracker:
         than the joint's bone (knee to ankle): then it is moved to the child.
         """
         m = subj.motion
+        if not any_returning(midx, m.seen_t, m.t):
+            return midx
         unseen = m.seen_t < m.t  # not measured in the last frame processed
         cand = (midx >= 0) & unseen
         cand[0] = False
-        if not cand.any():
-            return midx
         p = self.params
         tp = self.topo
         out = midx
@@ -630,9 +632,9 @@ class RobustTracker:
         pred: FloatArray,
         sig: FloatArray,
         t: float,
+        axis: FloatArray,
     ) -> tuple[SubjectResult, int]:
         p = self.params
-        axis = self._axis(head_rot)
         reinit = 0
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
@@ -655,8 +657,9 @@ class RobustTracker:
         agree = (midx >= 0) & (fidx == midx)
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
-        adopt = midx.copy()
-        for hyb in relabelings(midx, fidx):
+        hybs = relabelings(midx, fidx)
+        adopt = midx.copy() if hybs else midx
+        for hyb in hybs:
             if self.params.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0):
                 continue
             if cost_t is None:
@@ -669,8 +672,8 @@ class RobustTracker:
                     adopt[list(key)] = hyb[list(key)]
                     del counts[key]
         subj.reid_counts = counts
-        changed = adopt != midx
-        if changed.any():
+        changed = adopt != midx if hybs else None  # nothing proposed: nothing adopted
+        if changed is not None and changed.any():
             midx = adopt
             subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
             subj.motion.vel[changed] = 0.0
@@ -709,14 +712,14 @@ class RobustTracker:
         sk._sigma = None
         if any_seen:
             subj.last_seen_any = t
-        midx_out = midx.copy()
+        midx_out = midx.astype(np.int64)  # a copy
         midx_out[0] = -1
         res = SubjectResult(
             body_id=subj.body_id,
             state=SubjectState.TRACKING,
             confidence=conf_mean,
             positions=pos.copy(),
-            marker_index=midx_out.astype(np.int64),
+            marker_index=midx_out,
             status=status,
             joint_confidence=conf,
         )

@@ -508,7 +508,7 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
     from service.tracking.robust.confidence import (
         clean_markers,
         finite_bodies,
-        labeled_mask,
+        mark_labeled,
         valid_rows,
     )
     from service.tracking.robust.solver import claim_markers
@@ -542,8 +542,36 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
         np.testing.assert_array_equal(got_idx, midx)
         np.testing.assert_array_equal(owned, ref_owned)
         rows.append(got_idx)
-    held = np.stack(rows)
     mask = np.zeros(9, np.bool_)
+    got_mask = mask.copy()
     for r in rows:
         mask[r[r >= 0]] = True
-    np.testing.assert_array_equal(labeled_mask(9, held), mask)
+        mark_labeled(got_mask, r)
+    np.testing.assert_array_equal(got_mask, mask)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_smallest_k_is_the_argsort_prefix_or_reports_a_tie(seed: int) -> None:
+    from service.tracking.robust.candidates import smallest_k
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(0, 25))
+    keys = rng.normal(0, 10, n)
+    if seed % 3 == 0 and n > 2:
+        keys[rng.integers(0, n)] = keys[rng.integers(0, n)]  # maybe a tie
+    if seed % 4 == 1 and n > 4:
+        keys[:3] = 1.5  # certainly a tie
+    keys[rng.random(n) < 0.3] = np.inf
+    for k in (0, 1, 4, 7):
+        k = min(k, n)
+        out = np.empty(max(n, 1), np.int64)
+        count = smallest_k(keys, k, out)
+        finite = np.sort(keys[np.isfinite(keys)])
+        want = min(k, finite.shape[0])
+        if count < 0:  # only where two finite keys are equal (then the caller sorts)
+            assert np.unique(finite).shape[0] < finite.shape[0]
+            continue
+        assert count == want
+        np.testing.assert_array_equal(out[:count], np.argsort(keys, kind="stable")[:count])
+        if np.unique(finite).shape[0] == finite.shape[0]:
+            np.testing.assert_array_equal(out[:count], np.argsort(keys)[:count])
