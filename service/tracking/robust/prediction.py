@@ -26,6 +26,8 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
+ATTACK = 0.5  # weight of a prediction error above the current noise: half-way in one frame
+
 
 @numba.njit(cache=True)
 def keep_bones(
@@ -186,7 +188,11 @@ def update_motion(
                     e = measured[j, c] - pred[j, c]
                     e2 += e * e
                 e2 /= 3.0
-                innov[j] = e2 if innov[j] == 0 else (1.0 - alpha) * innov[j] + alpha * e2
+                # Fast attack, slow release: a sudden manoeuvre (a handspring's take-off) makes
+                # errors of several sigma in a row, and a noise that needed ~learn_window_s to
+                # follow them priced the whole trunk out of its own markers.
+                a = alpha if e2 <= innov[j] else max(alpha, ATTACK)
+                innov[j] = e2 if innov[j] == 0 else (1.0 - a) * innov[j] + a * e2
                 g = max(gap, 1e-6)
                 for c in range(3):
                     vel[j, c] = 0.5 * (measured[j, c] - seen_pos[j, c]) / g + 0.5 * vel[j, c]

@@ -198,12 +198,15 @@ def test_reserve_continued_matches_a_plain_loop() -> None:
 
 
 def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents, damping, alpha):
-    """The numpy version MotionModel.update had before it became one compiled pass."""
+    """The numpy version MotionModel.update had before it became one compiled pass (with the
+    fast attack of the noise since)."""
     gap = t - m.seen_t
     fresh = seen & (gap < 2.5 * max(t - m.t, 1e-6)) & np.isfinite(m.seen_t)
     e = measured - pred
     e2 = np.einsum("ij,ij->i", e, e) / 3.0
-    a = np.where(fresh, alpha, 0.0)
+    from service.tracking.robust.prediction import ATTACK
+
+    a = np.where(fresh, np.where(e2 > m.innov, max(alpha, ATTACK), alpha), 0.0)
     m.innov = np.where(fresh & (m.innov == 0), e2, (1 - a) * m.innov + a * e2)
     v_new = (measured - m.seen_pos) / np.maximum(gap, 1e-6)[:, None]
     m.vel = np.where(fresh[:, None], 0.5 * v_new + 0.5 * m.vel, m.vel)
