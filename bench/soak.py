@@ -109,9 +109,11 @@ def warm_kernel_cache(seconds: float = 3.0) -> float:
 
 def compiled_since(wall: float) -> list[tuple[float, str]]:
     """(minutes after ``wall``, kernel) for each numba cache index written since ``wall``."""
-    root = Path(__file__).resolve().parent.parent / "service"
+    from service.jit_cache import configure
+
+    root = Path(configure() or Path(__file__).resolve().parent.parent / "service")
     out = []
-    for index in root.rglob("__pycache__/*.nbi"):
+    for index in root.rglob("*.nbi"):
         mtime = index.stat().st_mtime
         if mtime >= wall:
             out.append(((mtime - wall) / 60, index.name.split("-")[0]))
