@@ -96,6 +96,8 @@ class _Subject:
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
     start_frame: FloatArray = field(default_factory=lambda: np.eye(3))  # its mean-pose frame
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
+    agree: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) this frame's
+    # labeling is the state-free solve's too
     last_present: float = -math.inf
     anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
     last_seen_any: float = -math.inf
@@ -265,7 +267,10 @@ class RobustTracker:
             if idx.shape[0] == 0:
                 subj.coexist = {}
                 continue
-            meas = r.status == int(JointStatus.MEASURED)
+            # Only joints whose marker the state-free solve labels the same way: a joint that
+            # holds a wrong marker (a wrist on the hand's) would bar its own marker for as long
+            # as DTrack keeps that marker's id (HDM05: a hand unlabeled for 5 s).
+            meas = (r.status == int(JointStatus.MEASURED)) & subj.agree
             meas[0] = False
             bits = near_joint_bits(markers, idx, r.positions, meas, subj.bones.mean).tolist()
             old = subj.coexist
@@ -655,6 +660,7 @@ class RobustTracker:
         # A marker returning to an occluded joint and its occluded child: whose is it?
         midx = self._bridge(subj, midx, markers, head_pos)
         agree = (midx >= 0) & (fidx == midx)
+        subj.agree = agree
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
         hybs = relabelings(midx, fidx)
@@ -675,6 +681,7 @@ class RobustTracker:
         changed = adopt != midx if hybs else None  # nothing proposed: nothing adopted
         if changed is not None and changed.any():
             midx = adopt
+            subj.agree = (midx >= 0) & (fidx == midx)
             subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
             subj.motion.vel[changed] = 0.0
             subj.streak[changed] = 0
@@ -887,6 +894,7 @@ class RobustTracker:
         m.known[guess] = True
         m.t = t
         subj.streak = np.where(seen, self.params.commit_frames, 0)
+        subj.agree = seen.copy()  # the start labeling is the state-free solve's
         subj.committed = True
         subj.last_seen_any = t
 

@@ -236,3 +236,14 @@ def test_a_marker_back_while_its_parent_stays_hidden_is_taken(
     robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.995
     assert robust.longest_wrong <= 3
+
+
+@pytest.mark.slow
+def test_a_joint_holding_a_wrong_marker_does_not_bar_its_own(shared_data: Path) -> None:
+    """HDM05, occlusion seed 3: the wrist takes the hand's marker for 0.4 s; the unlabeled
+    hand marker next to the "hand" must not be remembered as a spare marker that coexisted
+    with the hand (it was, before: the hand stayed unlabeled for 5 s, 94.6 %)."""
+    base, rate = _capture(shared_data, "hdm05_bd_05-01_01", 8.0)
+    items = apply_condition(base, "occlusion", rate, seed=3)
+    robust = run("robust", S17, items, rate)
+    assert robust.correct >= 0.99
