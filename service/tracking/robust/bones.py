@@ -111,9 +111,12 @@ class LengthModel:
         self.var[ok] = 0.0
         self.count[ok] = 1.0
 
-    def fill_unmeasured(self, ref: FloatArray, mirror: IntArray) -> None:
+    def fill_unmeasured(self, ref: FloatArray, mirror: IntArray, spread: float = 0.0) -> None:
         """Lengths not measured at commit: the left/right twin's if that was, else the
-        reference scaled to this subject (median measured / reference ratio).
+        reference scaled to this subject (median measured / reference ratio), whose 3 std
+        are then ``spread`` of it (the anthropometric range: where a marker sits on a
+        segment is not anthropometry, a toe marker 130 mm from the ankle marker against a
+        215 mm reference foot).
 
         The anthropometric reference is a 1.75 m adult's; a small subject's shank or hand
         can be 20-25 % off it, beyond the learned tolerance, so that the joint's own marker
@@ -128,6 +131,7 @@ class LengthModel:
         self.mean[use_twin] = self.mean[twin[use_twin]]
         rest = ~meas & ~use_twin
         self.mean[rest] = ref[rest] * scale
+        self.var[rest] = (spread * self.mean[rest] / 3.0) ** 2
 
     def learn(self, measured: FloatArray, params: Params, rate_hz: float) -> None:
         """Running mean/variance update with the lengths of this frame (NaN: not measured).
@@ -188,7 +192,8 @@ def learn_lengths(
     The clip is the tolerance ``max(floor_rel * mean + floor_mm, flex * mean, 3 std)`` (where
     the pair cost reaches its cap); the weight is ``max(1 / (count + 1), alpha_min)``. The
     first measurement of a length replaces its guess (weight 1), clipped to the guess'
-    tolerance ``guess_rel * mean + guess_mm``, or not at all where there is no guess (mean 0).
+    tolerance ``max(guess_rel * mean + guess_mm, 3 std)``, or not at all where there is no
+    guess (mean 0).
     """
     for k in range(mean.shape[0]):
         x = measured[k]
@@ -197,7 +202,7 @@ def learn_lengths(
         if count[k] > 0:
             tol = max(floor_rel * mean[k] + floor_mm, flex[k] * mean[k], 3.0 * np.sqrt(var[k]))
         elif mean[k] > 0:
-            tol = guess_rel * mean[k] + guess_mm
+            tol = max(guess_rel * mean[k] + guess_mm, 3.0 * np.sqrt(var[k]))
         else:
             tol = np.inf
         dev = min(max(x - mean[k], -tol), tol)

@@ -865,7 +865,8 @@ class RobustTracker:
     ) -> None:
         m = subj.motion
         subj.bones.commit(lengths)
-        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror)
+        lo, hi = self.params.prior_range
+        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
         subj.skips.commit(self._skip_lengths(pos, seen))

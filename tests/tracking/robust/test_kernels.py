@@ -302,9 +302,11 @@ def test_lengths_unmeasured_at_commit_come_from_the_twin_or_the_subjects_scale()
     mirror = np.array([0, 2, 1, 3, 4])  # 1 and 2 are left/right twins
     model = LengthModel.from_reference(ref)
     model.commit(np.array([np.nan, 270.0, np.nan, 360.0, np.nan]))
-    model.fill_unmeasured(ref, mirror)
+    model.fill_unmeasured(ref, mirror, spread=0.5)
     np.testing.assert_allclose(model.mean, [0.0, 270.0, 270.0, 360.0, 90.0])
     np.testing.assert_array_equal(model.count, [0, 1, 0, 1, 0])
+    # the scaled reference is as uncertain as the anthropometric range, the twin's is not
+    np.testing.assert_allclose(model.var, [0.0, 0.0, 0.0, 0.0, (0.5 * 90.0 / 3.0) ** 2])
 
 
 @pytest.mark.parametrize("seed", range(6))
