@@ -18,12 +18,12 @@ IntArray = NDArray[np.int64]
 def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
     """Candidate corrections of the tracked labeling (J,) by the state-free one, one per group.
 
-    Only markers that both labelings use move (to the state-free solve's joint), so the set of
-    labeled markers stays the same: the state-free solve can't tell a ghost from a returning
-    marker, so it must not add or drop markers, only say which joint an already labeled marker
-    belongs to. Moves that chain through each other's joints (a swap, a shift along a limb) form
-    one group, judged on its own; a group that would push out a marker that does not move is
-    dropped.
+    Only markers that both labelings use move (to the state-free solve's joint): the state-free
+    solve can't tell a ghost from a returning marker, so it must not add markers of its own,
+    only say which joint an already labeled marker belongs to; the one exception is a joint a
+    move leaves empty, which may take the state-free solve's marker for it. Moves that chain
+    through each other's joints (a swap, a shift along a limb) form one group, judged on its
+    own; a group that would push out a marker that does not move is dropped.
     """
     if not _any_move(tracked, free_):
         return []
@@ -64,8 +64,17 @@ def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
                 ok = False  # would push out a tracked marker that the group does not move
                 break
             hyb[j] = m
-        if ok:
-            out.append(hyb)
+        if not ok:
+            continue
+        # A joint the group leaves empty takes the marker the state-free solve gives it when
+        # tracking leaves that one unlabeled: an occluded hip that took the wrist marker
+        # resting on it gives it back and takes its own returning marker, and the set of
+        # joints seen stays what tracking has (no marker is added without a joint losing one).
+        for m in ms:
+            j = moving[m][0]
+            if hyb[j] < 0 and f[j] >= 0 and int(f[j]) not in where_t:
+                hyb[j] = f[j]
+        out.append(hyb)
     return out
 
 
