@@ -16,8 +16,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.bones import length_sigma
 from service.tracking.robust.chains import pair_cost
-from service.tracking.robust.prediction import keep_bones
+from service.tracking.robust.prediction import keep_bones, predict_joints
 from service.tracking.robust.topology import Topology
 
 FloatArray = NDArray[np.float64]
@@ -309,3 +310,85 @@ def skip_evidence(
                 continue
             c = pair_cost(cpos[j, a], noise_mm, pred[g], sigma[g], skip_len[j], skip_sig[j], cap)
             unary[j, a] += c - dangle
+
+
+@numba.njit(cache=True)
+def tracking_problem(
+    markers: FloatArray,
+    marker_ids: IntArray,
+    available: BoolArray,
+    t: float,
+    seen_pos: FloatArray,
+    seen_t: FloatArray,
+    vel: FloatArray,
+    innov: FloatArray,
+    offset: FloatArray,
+    known: BoolArray,
+    t_prev: float,
+    last_ids: IntArray,
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    head_sig: float,
+    parents: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    grandparents: IntArray,
+    reach: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    skip_len: FloatArray,
+    skip_var: FloatArray,
+    skip_count: FloatArray,
+    skip_flex: FloatArray,
+    damping_s: float,
+    long_gap_s: float,
+    sig0: float,
+    speed_typ: float,
+    dt_frame: float,
+    noise_mm: float,
+    growth_cap: float,
+    gate_sigmas: float,
+    gate_extra: float,
+    miss_cost: float,
+    unary_cap: float,
+    id_bonus: float,
+    kmax: int,
+    reserve_limit: float,
+    keep_iterations: int,
+    floor_rel: float,
+    floor_mm: float,
+    guess_rel: float,
+    guess_mm: float,
+    dangle: float,
+    cap: float,
+    untracked_before: float,
+) -> tuple[
+    IntArray, FloatArray, FloatArray, FloatArray, BoolArray, FloatArray, FloatArray, bool, bool
+]:
+    """A tracked subject's problem in one call: the prediction
+    (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`) and
+    the grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma).
+
+    Returns cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
+    (J,), whether a joint measured before is occluded now, and whether a joint has no track
+    (``seen_t`` before ``untracked_before``).
+    """
+    pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known, head_pos,
+                                     head_rot, parents, reach, damping_s, long_gap_s, sig0,
+                                     speed_typ, dt_frame, noise_mm)  # fmt: skip
+    cidx, cpos, csig, unary, recent = tracking_candidates(
+        markers, marker_ids, available, pred, sig, base, seen_t, t_prev, last_ids, parents,
+        child_start, child_list, bone_len, bone_sig, growth_cap, gate_sigmas, gate_extra,
+        miss_cost, unary_cap, id_bonus, kmax, reserve_limit, keep_iterations, head_pos, head_sig,
+        noise_mm,
+    )  # fmt: skip
+    skip_sig = length_sigma(skip_len, skip_var, skip_count, skip_flex, floor_rel, floor_mm,
+                            guess_rel, guess_mm, cap)  # fmt: skip
+    skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, grandparents, skip_len,
+                  skip_sig, skip_count > 0, noise_mm, dangle, cap)  # fmt: skip
+    occluded = False
+    untracked = False
+    for j in range(seen_t.shape[0]):
+        occluded = occluded or (np.isfinite(seen_t[j]) and not recent[j])
+        untracked = untracked or seen_t[j] < untracked_before
+    return cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked

@@ -36,7 +36,7 @@ from service.tracking.robust.bones import (
     reference_lengths,
 )
 from service.tracking.robust.bookkeeping import take_labeling
-from service.tracking.robust.candidates import skip_evidence, tracking_candidates
+from service.tracking.robust.candidates import tracking_problem
 from service.tracking.robust.confidence import (
     clean_markers,
     finite_bodies,
@@ -483,25 +483,28 @@ class RobustTracker:
         p = self.params
         bl, bs = subj.bones.mean, subj.bones.sigma(p)
         rch = self.topo.paths @ bl
-        pred, sig, base = subj.motion.predict(t, head_pos, head_rot, self.topo, p, dt, rch)
-        # One pass: joints unseen last frame back on their bones, gates, unary costs, id
-        # reservation (a marker continuing a joint's id within 2 sigma of its prediction is that
-        # joint's), the reach gate and the head row.
+        # One compiled call: the prediction (:meth:`MotionModel.predict`); joints unseen last
+        # frame back on their bones, gates, unary costs, id reservation (a marker continuing a
+        # joint's id within 2 sigma of its prediction is that joint's), the reach gate and the
+        # head row; a candidate of a joint whose parent is occluded judged by its grandparent.
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
-        tp = self.topo
-        cidx, cpos, csig, unary, recent = tracking_candidates(
-            markers, ids, available, pred, sig, base, subj.motion.seen_t, subj.motion.t,
-            subj.motion.last_id, tp.parents, tp.child_start, tp.child_list, bl, bs,
-            p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost, p.unary_cap, p.id_bonus,
-            p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS, head_pos, head_sig, p.noise_mm,
+        m, tp, sk = subj.motion, self.topo, subj.skips
+        cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
+            tracking_problem(
+                markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
+                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, head_sig, tp.parents,
+                tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
+                sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
+                float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
+                p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
+                p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
+                p.pair_cap, t - p.lost_after_s,
+            )
         )  # fmt: skip
-        sk = subj.skips
-        skip_evidence(cidx, cpos, unary, pred, sig, recent, tp.parents, self._gp, sk.mean,
-                      sk.sigma(p), sk.count > 0, p.noise_mm, p.dangle_cost, p.pair_cap)  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
-        occluded = np.isfinite(subj.motion.seen_t) & ~recent
-        if occluded.any() and subj.coexist:
+        if any_occluded and subj.coexist:
+            occluded = np.isfinite(subj.motion.seen_t) & ~recent
             masks = np.array([subj.coexist.get(int(i), 0) for i in ids.tolist()], np.int64)
             cm = masks[np.maximum(cidx, 0)]
             bad = (
@@ -510,7 +513,7 @@ class RobustTracker:
                 & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
             )
             unary[bad] = np.inf
-        if subj.motion.seen_t.min() < t - p.lost_after_s:  # some joint without a track
+        if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip

@@ -190,3 +190,57 @@ def test_compiled_reid_labeling_equals_the_state_free_problem_solved_step_by_ste
         res = tracker.update(it.inputs)
         assert "error" not in res.info, res.info  # update() catches a failed comparison
     assert calls >= len(items) // 2
+
+
+@pytest.mark.parametrize("scenario", ["dropouts", "arm-occlusion", "two-people"])
+def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_step_by_step(
+    scenario: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The one-call tracking problem against the prediction, the candidate pass and the
+    grandparent evidence called one by one (as before), on every frame of a scenario."""
+    import service.tracking.robust.tracker as tracker_module
+    from service.tracking.robust.bones import length_sigma
+    from service.tracking.robust.candidates import (
+        skip_evidence,
+        tracking_candidates,
+        tracking_problem,
+    )
+    from service.tracking.robust.prediction import predict_joints
+
+    calls = 0
+
+    def checked(*a):  # type: ignore[no-untyped-def]
+        nonlocal calls
+        (markers, ids, avail, t, seen_pos, seen_t, vel, innov, offset, known, t_prev, last_id,
+         head_pos, head_rot, head_sig, parents, cstart, clist, gp, reach, bl, bs, sk_len, sk_var,
+         sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s, gate_x,
+         miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
+         untracked_before) = a  # fmt: skip
+        seen_t_before = seen_t.copy()
+        got = tracking_problem(*a)
+        pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known,
+                                         head_pos, head_rot, parents, reach, damping, long_gap,
+                                         sig0, speed, dt, noise)  # fmt: skip
+        cidx, cpos, csig, unary, recent = tracking_candidates(
+            markers, ids, avail, pred, sig, base, seen_t, t_prev, last_id, parents, cstart,
+            clist, bl, bs, growth, gate_s, gate_x, miss, ucap, bonus, kmax, reserve, keep,
+            head_pos, head_sig, noise,
+        )  # fmt: skip
+        ssig = length_sigma(sk_len, sk_var, sk_count, sk_flex, frel, fmm, grel, gmm, cap)
+        skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, gp, sk_len, ssig,
+                      sk_count > 0, noise, dangle, cap)  # fmt: skip
+        want = (cidx, cpos, csig, unary, recent, pred, sig)
+        for g, w in zip(got[:7], want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        assert got[7] == bool((np.isfinite(seen_t_before) & ~recent).any())
+        assert got[8] == bool(seen_t_before.min() < untracked_before)
+        calls += 1
+        return got
+
+    monkeypatch.setattr(tracker_module, "tracking_problem", checked)
+    items, rate = source_items(f"synth:{scenario}", seconds=3.0, seed=2)
+    tracker = RobustTracker(load_skeleton("paper-19"), rate_hz=rate)
+    for it in items:
+        res = tracker.update(it.inputs)
+        assert "error" not in res.info, res.info  # update() catches a failed comparison
+    assert calls >= len(items) // 2
