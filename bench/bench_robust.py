@@ -11,6 +11,11 @@ Every capture in ../shared/data (random heading; native rate and 60 Hz) under th
                 ~0.3 s under one id
 - ``both``      occlusion and ghosts
 
+Every condition but ``clean`` (its ids, dropouts and ghosts are random) and every synthetic
+scenario runs once per seed (``BENCH_ROBUST_SEEDS``, default 1,2,3): rates are the mean over
+the seeds, "worst seed" the lowest correct fraction, times to first correct, longest wrong runs,
+re-initializations and p99 the worst of them.
+
 Metrics (the tracker is cold-started, nothing from ground truth): fraction of visible marker
 labels correct over the whole sequence; fraction of ghost markers given a joint; time from the
 first frame with every joint visible to the first fully correct frame; the longest run of frames
@@ -22,7 +27,8 @@ a joint's visible marker is mislabeled; how often a measured joint reported with
 Filters for development (the README table is always a full run): ``BENCH_ROBUST_ONLY`` (comma
 list of substrings of source names), ``BENCH_ROBUST_CONDITIONS`` (comma list, e.g.
 ``occlusion,both``; ``synth`` selects the scenarios), ``BENCH_ROBUST_RATES`` (``native``, ``60``),
-``BENCH_ROBUST_PAPER=0`` (skip the paper baseline; its columns print ``-``).
+``BENCH_ROBUST_PAPER=0`` (skip the paper baseline; its columns print ``-``),
+``BENCH_ROBUST_SEEDS`` (comma list).
 
 Frames before the capture's first head body are not scored (for every tracker alike): a subject
 is a head body (issue 5), and before one exists there is nobody to label; the frame count shows
@@ -68,6 +74,9 @@ ONLY = _env_list("BENCH_ROBUST_ONLY")
 ONLY_CONDITIONS = _env_list("BENCH_ROBUST_CONDITIONS")
 ONLY_RATES = _env_list("BENCH_ROBUST_RATES")
 WITH_PAPER = os.environ.get("BENCH_ROBUST_PAPER", "1") != "0"
+# Every random condition (and synthetic scenario) is run once per seed and averaged: one seed's
+# occlusion pattern can hit or miss a capture's hard moment (a handspring, feet together).
+SEEDS = tuple(int(x) for x in (_env_list("BENCH_ROBUST_SEEDS") or ("1", "2", "3")))
 
 
 @dataclass(frozen=True, slots=True)
@@ -232,6 +241,8 @@ class Score:
     cpu_ms: float = 0.0  # mean CPU time of this thread per frame (less sensitive to load)
     unscored: int = 0  # frames before the first head body (not scored, still timed)
 
+    worst: float = float("nan")  # the lowest ``correct`` of the seeds combined (or itself)
+
     @property
     def headroom(self) -> float:
         """Frames/s on one core over 300 Hz, from the mean CPU time per frame."""
@@ -321,6 +332,29 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
     )
 
 
+def combine(scores: list[Score]) -> Score:
+    """One row from the runs of several seeds: means of the rates, worst of the extremes."""
+    if len(scores) == 1:
+        return replace(scores[0], worst=scores[0].correct)
+    ghosts = [x.ghosts for x in scores if not np.isnan(x.ghosts)]
+    return Score(
+        frames=scores[0].frames,
+        correct=float(np.mean([x.correct for x in scores])),
+        ghosts=float(np.mean(ghosts)) if ghosts else float("nan"),
+        first_correct_s=max(x.first_correct_s for x in scores),
+        longest_wrong=max(x.longest_wrong for x in scores),
+        confident_wrong=float(np.mean([x.confident_wrong for x in scores])),
+        p50_ms=float(np.mean([x.p50_ms for x in scores])),
+        p99_ms=max(x.p99_ms for x in scores),
+        mean_ms=float(np.mean([x.mean_ms for x in scores])),
+        reinits=max(x.reinits for x in scores),
+        errors=sum(x.errors for x in scores),
+        cpu_ms=float(np.mean([x.cpu_ms for x in scores])),
+        unscored=scores[0].unscored,
+        worst=min(x.correct for x in scores),
+    )
+
+
 def _same_subject(truth: TruthFrame, mid: int, subject_id: str) -> bool:
     return truth.subjects is None or truth.subjects.get(mid) == subject_id
 
@@ -357,29 +391,36 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
             base, r = source_items(str(path), rate=rate, seconds=MAX_SECONDS)
             base = restrict_to_skeleton(base, s17)
             for cond in conditions:
-                items = apply_condition(base, cond, r, seed=1)
+                runs = [apply_condition(base, cond, r, seed=sd) for sd in _seeds(cond)]
                 yield (
                     path.stem,
                     cond,
                     f"{r:g}",
-                    len(items),
-                    run("robust", s17, items, r),
-                    _paper(s17, items, r),
+                    len(runs[0]),
+                    combine([run("robust", s17, items, r) for items in runs]),
+                    combine([_paper(s17, items, r) for items in runs]),
                 )
     if ONLY_CONDITIONS is not None and "synth" not in ONLY_CONDITIONS:
         return
     for name in SCENARIOS:
         if ONLY is not None and not any(o in name for o in ONLY):
             continue
-        items, r = source_items(f"synth:{name}", seconds=max(MAX_SECONDS, 8.0), seed=1)
+        made = [source_items(f"synth:{name}", seconds=max(MAX_SECONDS, 8.0), seed=sd)
+                for sd in SEEDS]  # fmt: skip
+        r = made[0][1]
         yield (
             name,
             "synth",
             f"{r:g}",
-            len(items),
-            run("robust", s19, items, r),
-            _paper(s19, items, r),
+            len(made[0][0]),
+            combine([run("robust", s19, items, r) for items, _ in made]),
+            combine([_paper(s19, items, r) for items, _ in made]),
         )
+
+
+def _seeds(condition: str) -> tuple[int, ...]:
+    """``clean`` has no randomness: one run; every other condition once per seed."""
+    return SEEDS[:1] if condition == "clean" else SEEDS
 
 
 def _paper(skeleton: Skeleton, items: list[Item], rate: float) -> Score:
@@ -398,18 +439,19 @@ def main() -> None:
         f"thread CPU time per frame; headroom = 1 / (CPU ms x 300 Hz).\n"
     )
     print(
-        "| source | condition | Hz | frames | correct % robust / paper | ghosts labeled % | "
+        "| source | condition | Hz | frames | correct % robust / paper | worst seed % robust "
+        "| ghosts labeled % | "
         "first correct s | longest wrong (frames) | conf>=0.9 wrong % | reinit | "
         "ms/frame p50 / p99 robust | CPU ms/frame robust / paper | "
         "headroom @300 Hz (CPU) robust / paper |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     errors = 0
     for src, cond, rate, n, rb, pp in rows():
         errors += rb.errors + pp.errors
         print(
             f"| {src} | {cond} | {rate} | {n}{f' (-{rb.unscored})' if rb.unscored else ''} "
-            f"| {_fmt(rb.correct, True)} / {_fmt(pp.correct, True)} "
+            f"| {_fmt(rb.correct, True)} / {_fmt(pp.correct, True)} | {_fmt(rb.worst, True)} "
             f"| {_fmt(rb.ghosts, True)} / {_fmt(pp.ghosts, True)} "
             f"| {_fmt(rb.first_correct_s)} / {_fmt(pp.first_correct_s)} "
             f"| {rb.longest_wrong} / {pp.longest_wrong} "
