@@ -392,3 +392,94 @@ def tracking_problem(
         occluded = occluded or (np.isfinite(seen_t[j]) and not recent[j])
         untracked = untracked or seen_t[j] < untracked_before
     return cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked
+
+
+@numba.njit(cache=True)
+def wait_if_ambiguous(
+    cidx: IntArray,
+    cpos: FloatArray,
+    unary: FloatArray,
+    pred: FloatArray,
+    sig: FloatArray,
+    recent: BoolArray,
+    seen_t: FloatArray,
+    untracked_before: float,
+    parents: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    bone_len: FloatArray,
+    bone_count: FloatArray,
+    floor_rel: float,
+    floor_mm: float,
+    prior_lo: float,
+    prior_hi: float,
+) -> None:
+    """:meth:`RobustTracker._wait_if_ambiguous` in one pass (``unary`` +inf in place).
+
+    A joint without a track (``seen_t`` before ``untracked_before``) whose parent was measured
+    last frame (or is the head): its usable candidates at a plausible bone length from the
+    parent's prediction (learned length +- floor + 3 parent sigma, else the prior range) that
+    lie closer to another such candidate than any child bone could be long are rivals.
+    """
+    nj, k1 = cidx.shape
+    fit = np.zeros(k1, np.bool_)
+    for j in range(1, nj):
+        q = parents[j]
+        if not seen_t[j] < untracked_before or not (recent[max(q, 0)] or q == 0):
+            continue
+        usable = 0
+        for a in range(1, k1):
+            if cidx[j, a] >= 0 and np.isfinite(unary[j, a]):
+                usable += 1
+        if usable < 2:
+            continue
+        bl = bone_len[j]
+        if bone_count[j] > 0:
+            tol = floor_rel * bl + floor_mm + 3.0 * sig[q]
+            lo = bl - tol
+            hi = bl + tol
+        else:
+            lo = prior_lo * bl - floor_mm - 3.0 * sig[q]
+            hi = prior_hi * bl + floor_mm + 3.0 * sig[q]
+        n_fit = 0
+        for a in range(k1):
+            fit[a] = False
+            if a == 0 or cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
+                continue
+            d2 = 0.0
+            for c in range(3):
+                e = cpos[j, a, c] - pred[q, c]
+                d2 += e * e
+            d = np.sqrt(d2)
+            if d >= lo and d <= hi:
+                fit[a] = True
+                n_fit += 1
+        if n_fit < 2:
+            continue
+        # Two such markers closer together than any child bone could be are rivals (a spare
+        # marker by the joint's own); farther apart they may be the joint and its child (ankle
+        # and foot), which the chain's labeling tells apart.
+        gap_min = np.inf
+        for ci in range(child_start[j], child_start[j + 1]):
+            k = child_list[ci]
+            if bone_count[k] > 0:
+                lo_k = bone_len[k] - (floor_rel * bone_len[k] + floor_mm)
+            else:
+                lo_k = prior_lo * bone_len[k] - floor_mm
+            gap_min = min(gap_min, lo_k)
+        rival = np.zeros(k1, np.bool_)
+        for a in range(k1):
+            if not fit[a]:
+                continue
+            for b in range(k1):
+                if b == a or not fit[b]:
+                    continue
+                d2 = 0.0
+                for c in range(3):
+                    e = cpos[j, a, c] - cpos[j, b, c]
+                    d2 += e * e
+                if np.sqrt(d2) < gap_min:
+                    rival[a] = True
+        for a in range(k1):
+            if rival[a]:
+                unary[j, a] = np.inf

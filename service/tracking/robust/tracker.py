@@ -36,7 +36,7 @@ from service.tracking.robust.bones import (
     reference_lengths,
 )
 from service.tracking.robust.bookkeeping import take_labeling
-from service.tracking.robust.candidates import tracking_problem
+from service.tracking.robust.candidates import tracking_problem, wait_if_ambiguous
 from service.tracking.robust.confidence import (
     clean_markers,
     finite_bodies,
@@ -582,51 +582,11 @@ class RobustTracker:
         to each other than a child bone, those stay unusable (``unary`` +inf, in place) until
         only one is left.
         """
-        untracked = subj.motion.seen_t < t - self.params.lost_after_s
-        untracked[0] = False
-        if not untracked.any():
-            return
-        par = self.topo.parents
-        untracked &= recent[np.maximum(par, 0)] | (par == 0)
-        usable = (cidx >= 0) & np.isfinite(unary)
-        usable[:, 0] = False
-        many = untracked & (usable.sum(axis=1) >= 2)
-        if not many.any():
-            return
-        p = self.params
-        bl = subj.bones.mean
-        known = subj.bones.count > 0
-        for j in np.flatnonzero(many).tolist():
-            q = int(par[j])
-            ok = usable[j]
-            d = np.linalg.norm(cpos[j] - pred[q], axis=1)
-            if known[j]:
-                tol = p.bone_floor_rel * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
-                lo, hi = bl[j] - tol, bl[j] + tol
-            else:
-                lo = p.prior_range[0] * bl[j] - p.bone_floor_mm - 3.0 * sig[q]
-                hi = p.prior_range[1] * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
-            fit = ok & (d >= lo) & (d <= hi)
-            if int(np.sum(fit)) < 2:
-                continue
-            # Two such markers closer together than any child bone could be are rivals (a
-            # spare marker by the joint's own); farther apart they may be the joint and its
-            # child (ankle and foot), which the chain's labeling tells apart.
-            kids = self.topo.child_list[self.topo.child_start[j] : self.topo.child_start[j + 1]]
-            gap_min = np.inf
-            for k in kids.tolist():
-                lo_k = (
-                    bl[k] - (p.bone_floor_rel * bl[k] + p.bone_floor_mm)
-                    if known[k]
-                    else p.prior_range[0] * bl[k] - p.bone_floor_mm
-                )
-                gap_min = min(gap_min, lo_k)
-            idx = np.flatnonzero(fit)
-            pts = cpos[j, idx]
-            dd = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
-            np.fill_diagonal(dd, np.inf)
-            rival = np.any(dd < gap_min, axis=1)
-            unary[j, idx[rival]] = np.inf
+        p, tp = self.params, self.topo
+        wait_if_ambiguous(cidx, cpos, unary, pred, sig, recent, subj.motion.seen_t,
+                          t - p.lost_after_s, tp.parents, tp.child_start, tp.child_list,
+                          subj.bones.mean, subj.bones.count, p.bone_floor_rel, p.bone_floor_mm,
+                          p.prior_range[0], p.prior_range[1])  # fmt: skip
 
     def _finish_tracking(
         self,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -244,3 +246,81 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         res = tracker.update(it.inputs)
         assert "error" not in res.info, res.info  # update() catches a failed comparison
     assert calls >= len(items) // 2
+
+
+def _wait_reference(cidx, cpos, unary, pred, sig, recent, seen_t, before, topo, bl, count, p):  # type: ignore[no-untyped-def]
+    """The former numpy/Python body of ``RobustTracker._wait_if_ambiguous`` (in place)."""
+    untracked = seen_t < before
+    untracked[0] = False
+    if not untracked.any():
+        return
+    par = topo.parents
+    untracked &= recent[np.maximum(par, 0)] | (par == 0)
+    usable = (cidx >= 0) & np.isfinite(unary)
+    usable[:, 0] = False
+    many = untracked & (usable.sum(axis=1) >= 2)
+    known = count > 0
+    for j in np.flatnonzero(many).tolist():
+        q = int(par[j])
+        d = np.linalg.norm(cpos[j] - pred[q], axis=1)
+        if known[j]:
+            tol = p.bone_floor_rel * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
+            lo, hi = bl[j] - tol, bl[j] + tol
+        else:
+            lo = p.prior_range[0] * bl[j] - p.bone_floor_mm - 3.0 * sig[q]
+            hi = p.prior_range[1] * bl[j] + p.bone_floor_mm + 3.0 * sig[q]
+        fit = usable[j] & (d >= lo) & (d <= hi)
+        if int(np.sum(fit)) < 2:
+            continue
+        gap_min = np.inf
+        for k in topo.child_list[topo.child_start[j] : topo.child_start[j + 1]].tolist():
+            lo_k = (
+                bl[k] - (p.bone_floor_rel * bl[k] + p.bone_floor_mm)
+                if known[k]
+                else p.prior_range[0] * bl[k] - p.bone_floor_mm
+            )
+            gap_min = min(gap_min, lo_k)
+        idx = np.flatnonzero(fit)
+        pts = cpos[j, idx]
+        dd = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
+        np.fill_diagonal(dd, np.inf)
+        unary[j, idx[np.any(dd < gap_min, axis=1)]] = np.inf
+
+
+def test_compiled_wait_if_ambiguous_equals_the_numpy_pass(
+    shared_data: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The compiled wait-if-ambiguous pass against the former numpy code, on every frame of a
+    rolling capture with new ids every frame (joints without a track, rival markers)."""
+    import service.tracking.robust.tracker as tracker_module
+    from bench.bench_robust import apply_condition, restrict_to_skeleton
+    from service.tracking.robust.candidates import wait_if_ambiguous
+
+    path = shared_data / "numediart_03_rolling.c3d"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent")
+    skeleton = load_skeleton("paper-17")
+    items, rate = source_items(str(path), rate=60.0, seconds=8.0)
+    items = apply_condition(restrict_to_skeleton(items, skeleton), "new-ids", rate, seed=1)
+    tracker = RobustTracker(skeleton, rate_hz=rate)
+    calls = changed = 0
+
+    def checked(cidx, cpos, unary, pred, sig, recent, seen_t, before, par, cs, cl, bl, count,
+                frel, fmm, plo, phi):  # type: ignore[no-untyped-def]  # fmt: skip
+        nonlocal calls, changed
+        want = unary.copy()
+        _wait_reference(cidx, cpos, want, pred, sig, recent, seen_t, before, tracker.topo, bl,
+                        count, tracker.params)  # fmt: skip
+        before_unary = unary.copy()
+        wait_if_ambiguous(cidx, cpos, unary, pred, sig, recent, seen_t, before, par, cs, cl, bl,
+                          count, frel, fmm, plo, phi)  # fmt: skip
+        np.testing.assert_array_equal(unary, want)
+        calls += 1
+        changed += not np.array_equal(unary, before_unary)
+
+    monkeypatch.setattr(tracker_module, "wait_if_ambiguous", checked)
+    for it in items:
+        res = tracker.update(it.inputs)
+        assert "error" not in res.info, res.info  # update() catches a failed comparison
+    assert calls > 0
+    assert changed > 0
