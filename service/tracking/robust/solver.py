@@ -593,10 +593,19 @@ def _branch(
     dangle: float,
     cap: float,
     depth: int,
+    bound: float,
 ) -> tuple[IntArray, float]:
-    """:func:`solve_exclusive` below its entry: solve, then branch on the first duplicate."""
+    """:func:`solve_exclusive` below its entry: solve, then branch on the first duplicate.
+
+    ``bound`` is the cost of a labeling found earlier in the search. A branch whose relaxed
+    optimum (marker exclusivity ignored: a lower bound of everything found inside it) exceeds
+    it clearly (by more than rounding) is not explored: none of its labelings could win, as
+    the earlier one is kept on ties, so the result is the full search's. Returns +inf then.
+    """
     slots, cost = _solve_tab(order, child_start, child_list, torso, free_roots, unary, pc, dc,
                              cross, la, lb, dir_weight, dangle)  # fmt: skip
+    if cost > bound + 1e-9 * (1.0 + abs(bound)):
+        return slots, np.inf
     j, k = _duplicate_pair(cidx, slots)
     if j < 0:
         return slots, cost
@@ -615,7 +624,8 @@ def _branch(
         s, c = _branch(order, child_start, child_list, torso, free_roots, parents, pair_a,
                        pair_b, chir_left, chir_right, cidx, cpos, csig, u, pc, dc, cross, la,
                        lb, bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
-                       chir_weight, dangle, cap, depth - 1)  # fmt: skip
+                       chir_weight, dangle, cap, depth - 1,
+                       min(bound, best_cost))  # fmt: skip
         if r == 0 or c < best_cost:
             best_slots, best_cost = s, c
     return best_slots, best_cost
@@ -657,7 +667,7 @@ def _exclusive(
     return _branch(order, child_start, child_list, torso, free_roots, parents, pair_a, pair_b,
                    chir_left, chir_right, cidx, cpos, csig, unary, pc, dc, cross, la, lb,
                    bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
-                   chir_weight, dangle, cap, depth)  # fmt: skip
+                   chir_weight, dangle, cap, depth, np.inf)  # fmt: skip
 
 
 def solve_subjects(

@@ -580,3 +580,36 @@ def test_smallest_k_is_the_argsort_prefix_or_reports_a_tie(seed: int) -> None:
         np.testing.assert_array_equal(out[:count], np.argsort(keys, kind="stable")[:count])
         if np.unique(finite).shape[0] == finite.shape[0]:
             np.testing.assert_array_equal(out[:count], np.argsort(keys)[:count])
+
+
+@pytest.mark.parametrize("seed", range(120))
+def test_pruned_exclusive_search_equals_the_full_search_on_crowded_problems(seed: int) -> None:
+    """Few markers for many joints (duplicates several levels deep): the bounded search
+    returns the full search's slots and cost, to the bit."""
+    rng = np.random.default_rng(1000 + seed)
+    skel = parse_skeleton(SMALL_WITH_FREE_ROOT)
+    topo = build_topology(skel)
+    nj = skel.n_joints
+    n = int(rng.integers(2, 5))
+    markers = rng.normal(0, 80, (n, 3))
+    pred = markers[rng.integers(0, n, nj)] + rng.normal(0, 30, (nj, 3))
+    cidx, cpos, csig, unary = select_candidates(
+        markers, np.arange(n), np.ones(n, np.bool_), pred, rng.uniform(30, 120, nj),
+        np.full(nj, 1e9), np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, n,
+    )  # fmt: skip
+    cidx[0, :] = -1
+    cpos[0, 0] = 0.0
+    csig[0, 0] = 2.0
+    unary[0, :] = np.inf
+    unary[0, 0] = 0.0
+    prob = Problem(
+        cidx, cpos, csig, unary, bone_len=rng.uniform(30, 150, nj),
+        bone_sig=rng.uniform(5, 30, nj), pair_len=rng.uniform(50, 150, topo.pair_a.shape[0]),
+        pair_sig=rng.uniform(5, 20, topo.pair_a.shape[0]), axis=np.array([1.0, 0, 0]),
+        bone_dir=np.zeros((nj, 3)), dangle=DANGLE,
+    )  # fmt: skip
+    for depth in (2, 3):
+        got = solve_exclusive(topo, prob, CHIR, CAP, depth)
+        want = _exclusive_reference(topo, prob, depth)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1] == want[1]
