@@ -85,6 +85,29 @@ def select_candidates(
     Returns cidx (J, K1) marker index or -1, cpos (J, K1, 3) mm, csig (J, K1) mm,
     unary (J, K1).
     """
+    allowed = np.empty((pred.shape[0], markers.shape[0]), np.bool_)
+    for j in range(pred.shape[0]):
+        allowed[j, :] = available
+    return select_among(markers, marker_ids, allowed, pred, sigma, gate, last_ids, miss_cost,
+                        extra, unary_cap, id_bonus, kmax)  # fmt: skip
+
+
+@numba.njit(cache=True)
+def select_among(
+    markers: FloatArray,
+    marker_ids: IntArray,
+    allowed: BoolArray,
+    pred: FloatArray,
+    sigma: FloatArray,
+    gate: FloatArray,
+    last_ids: IntArray,
+    miss_cost: FloatArray,
+    extra: FloatArray,
+    unary_cap: float,
+    id_bonus: float,
+    kmax: int,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`select_candidates` with ``allowed`` (J, n): which markers each joint may take."""
     n = markers.shape[0]
     nj = pred.shape[0]
     k1 = kmax + 1
@@ -106,7 +129,7 @@ def select_candidates(
                 d2 += t * t
             same = last_ids[j] >= 0 and marker_ids[i] == last_ids[j]
             g = gate[j] * (2.0 if same else 1.0)
-            if available[i] and d2 <= g * g and np.isfinite(d2):
+            if allowed[j, i] and d2 <= g * g and np.isfinite(d2):
                 keys[i] = d2 - (1e12 if same else 0.0)
             else:
                 keys[i] = np.inf
@@ -206,6 +229,76 @@ def _forbid_unreachable(
 
 
 @numba.njit(cache=True)
+def allowed_markers(
+    markers: FloatArray,
+    marker_ids: IntArray,
+    available: BoolArray,
+    pred: FloatArray,
+    sigma: FloatArray,
+    gate: FloatArray,
+    grown: FloatArray,
+    last_ids: IntArray,
+    recent: BoolArray,
+    parents: IntArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    unary_cap: float,
+    id_bonus: float,
+    reserve_limit: float,
+    blocked: BoolArray,
+) -> BoolArray:
+    """(J, n): the markers each joint may take, decided *before* its nearest ones are chosen.
+
+    Not a marker reserved by another joint (it continues that joint's id, unary <= the limit:
+    :func:`reserve_continued`), and for a joint not seen last frame only markers its limb can
+    reach (:func:`forbid_unreachable`). Ruled out after the choice, such markers filled the
+    slots of a joint whose prediction had drifted (an arm back after 2 s: its four nearest
+    markers were the torso's, and the elbow's own was never a candidate). ``blocked`` (J, n):
+    more markers a joint may not take (the tracker's: markers that coexisted with its own).
+    """
+    n = markers.shape[0]
+    nj = pred.shape[0]
+    owner = np.full(n, -1, np.int64)
+    for j in range(nj):
+        if last_ids[j] < 0:
+            continue
+        g = 2.0 * gate[j]
+        for i in range(n):
+            if marker_ids[i] != last_ids[j] or not available[i]:
+                continue
+            d2 = 0.0
+            for c in range(3):
+                e = markers[i, c] - pred[j, c]
+                d2 += e * e
+            if not (d2 <= g * g):
+                continue
+            u = min(0.5 * d2 / (sigma[j] * sigma[j]), unary_cap) + grown[j] - id_bonus
+            if u <= reserve_limit:
+                owner[i] = j if owner[i] == -1 or owner[i] == j else -2
+    allowed = np.zeros((nj, n), np.bool_)
+    for j in range(nj):
+        k = j
+        span = np.inf
+        if not recent[j]:
+            span = 0.0
+            while k != 0 and not (recent[k] and k != j):
+                span += bone_len[k] + 3.0 * bone_sig[k]
+                k = parents[k]
+        for i in range(n):
+            if not available[i] or (owner[i] >= 0 and owner[i] != j) or blocked[j, i]:
+                continue
+            if span < np.inf:
+                d2 = 0.0
+                for c in range(3):
+                    e = markers[i, c] - pred[k, c]
+                    d2 += e * e
+                if np.sqrt(d2) > span:
+                    continue
+            allowed[j, i] = True
+    return allowed
+
+
+@numba.njit(cache=True)
 def tracking_candidates(
     markers: FloatArray,
     marker_ids: IntArray,
@@ -233,14 +326,16 @@ def tracking_candidates(
     head_pos: FloatArray,
     head_sig: float,
     noise_mm: float,
+    blocked: BoolArray,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, BoolArray]:
     """A tracked subject's whole candidate set in one pass (``pred`` is updated in place).
 
     Joints not seen in the last frame processed (``seen_t < t_prev``) are put back on their
     bone lengths; gates are ``gate_sigmas`` sigma + ``gate_extra`` mm; the unary of a joint whose
-    sigma has grown while unseen adds ``log(sigma / base)`` (at most ``growth_cap``); then
-    :func:`select_candidates`, :func:`reserve_continued` (markers continuing a joint's id with
-    unary <= ``reserve_limit``), the reach gate, and row 0 = the head body (std ``head_sig``).
+    sigma has grown while unseen adds ``log(sigma / base)`` (at most ``growth_cap``); then the
+    nearest of the markers each joint may take (:func:`allowed_markers`: not reserved by
+    another joint's id with unary <= ``reserve_limit``, within the limb's reach), and row 0 =
+    the head body (std ``head_sig``).
     Returns cidx, cpos, csig, unary (J, K1) and ``recent`` (J,) seen in the last frame.
     """
     nj = parents.shape[0]
@@ -254,12 +349,14 @@ def tracking_candidates(
         gate[j] = gate_sigmas * sigma[j] + gate_extra
     recent[0] = True
     keep_bones(pred, recent, parents, child_start, child_list, bone_len, keep_iterations)
-    cidx, cpos, csig, unary = select_candidates(
-        markers, marker_ids, available, pred, sigma, gate, last_ids, miss, grown, unary_cap,
+    allowed = allowed_markers(
+        markers, marker_ids, available, pred, sigma, gate, grown, last_ids, recent, parents,
+        bone_len, bone_sig, unary_cap, id_bonus, reserve_limit, blocked,
+    )  # fmt: skip
+    cidx, cpos, csig, unary = select_among(
+        markers, marker_ids, allowed, pred, sigma, gate, last_ids, miss, grown, unary_cap,
         id_bonus, kmax,
     )  # fmt: skip
-    reserve_continued(cidx, unary, marker_ids, last_ids, reserve_limit)
-    _forbid_unreachable(cidx, unary, markers, pred, recent, parents, bone_len, bone_sig)
     k1 = cidx.shape[1]
     for a in range(k1):
         cidx[0, a] = -1
@@ -362,6 +459,7 @@ def tracking_problem(
     dangle: float,
     cap: float,
     untracked_before: float,
+    blocked: BoolArray,
 ) -> tuple[
     IntArray, FloatArray, FloatArray, FloatArray, BoolArray, FloatArray, FloatArray, bool, bool
 ]:
@@ -380,7 +478,7 @@ def tracking_problem(
         markers, marker_ids, available, pred, sig, base, seen_t, t_prev, last_ids, parents,
         child_start, child_list, bone_len, bone_sig, growth_cap, gate_sigmas, gate_extra,
         miss_cost, unary_cap, id_bonus, kmax, reserve_limit, keep_iterations, head_pos, head_sig,
-        noise_mm,
+        noise_mm, blocked,
     )  # fmt: skip
     skip_sig = length_sigma(skip_len, skip_var, skip_count, skip_flex, floor_rel, floor_mm,
                             guess_rel, guess_mm, cap)  # fmt: skip

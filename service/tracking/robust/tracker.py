@@ -96,6 +96,10 @@ class _Subject:
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
     start_frame: FloatArray = field(default_factory=lambda: np.eye(3))  # its mean-pose frame
     streak: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # frames measured
+    lost_id: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) id at the
+    # joint's last measurement
+    agreed: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) ... and
+    # whether the state-free solve labeled it the same then
     agree: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) this frame's
     # labeling is the state-free solve's too
     last_present: float = -math.inf
@@ -152,6 +156,7 @@ class RobustTracker:
         self._rate_est: float | None = None
         self._frames = 0
         self._restarts = 0
+        self._born: dict[int, float] = {}
 
     def update(self, frame: FrameInput) -> TrackResult:
         """Label one frame. Never raises: odd input gives an empty or partial result."""
@@ -185,6 +190,8 @@ class RobustTracker:
         # gate, noise and "seen last frame" test uses the time since the last frame processed.
         dt = (t - prev_t) if prev_t is not None and t > prev_t else 1.0 / self.rate
         heads = self._heads(frame)
+        born = self._born
+        self._born = {i: born.get(i, t) for i in ids[valid].tolist()}  # id -> s in view since
         p = self.params
         restarts_before = self._restarts
         problems: list[Problem] = []
@@ -376,6 +383,8 @@ class RobustTracker:
             skips=LengthModel.from_reference(np.zeros(nj)),
             pose=self._mean_pose.copy(),
             streak=np.zeros(nj, np.int64),
+            lost_id=np.full(nj, -1, np.int64),
+            agreed=np.zeros(nj, np.bool_),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -498,7 +507,7 @@ class RobustTracker:
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
                 p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
                 p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
-                p.pair_cap, t - p.lost_after_s,
+                p.pair_cap, t - p.lost_after_s, self._coexisted(subj, ids, t),
             )
         )  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
@@ -518,6 +527,26 @@ class RobustTracker:
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
                        self._axis(head_rot), self._no_dir, 0.0, p.dangle_cost)  # fmt: skip
         return prob, pred, sig
+
+    def _coexisted(self, subj: _Subject, ids: IntArray, t: float) -> BoolArray:
+        """(J, n): for each joint unseen last frame, the markers that were in view next to its
+        own marker when it was last measured (and that measurement agreed with the state-free
+        solve): DTrack keeps a marker's id while it tracks it and gives one that comes back a
+        new id, so a marker visible under one id since before then is not the joint's. (CMU
+        85_02: the hand, hidden for 1.7 s, took the shoulder's marker in a handspring.)"""
+        m = subj.motion
+        nj = m.seen_t.shape[0]
+        out = np.zeros((nj, ids.shape[0]), np.bool_)
+        unseen = np.isfinite(m.seen_t) & (m.seen_t < m.t - 1e-9) & subj.agreed
+        unseen[0] = False
+        if not unseen.any() or ids.shape[0] == 0:
+            return out
+        born = np.array([self._born.get(i, t) for i in ids.tolist()])
+        js = np.flatnonzero(unseen)
+        out[js] = (born[None, :] < m.seen_t[js, None] - 1e-9) & (
+            ids[None, :] != subj.lost_id[js, None]
+        )
+        return out
 
     def _bridge(
         self, subj: _Subject, midx: IntArray, markers: FloatArray, head_pos: FloatArray
@@ -678,6 +707,10 @@ class RobustTracker:
             )
         )  # fmt: skip
         m.pos = pos
+        measured = midx >= 0
+        measured[0] = False
+        subj.lost_id = np.where(measured, ids[np.maximum(midx, 0)], subj.lost_id)
+        subj.agreed = np.where(measured, subj.agree, subj.agreed)
         m.t = t
         sk._sigma = None
         if any_seen:
@@ -859,6 +892,8 @@ class RobustTracker:
         m.t = t
         subj.streak = np.where(seen, self.params.commit_frames, 0)
         subj.agree = seen.copy()  # the start labeling is the state-free solve's
+        subj.agreed = seen.copy()
+        subj.lost_id = np.full(seen.shape[0], -1, np.int64)
         subj.committed = True
         subj.last_seen_any = t
 

@@ -106,8 +106,9 @@ def test_real_capture_occlusion_beats_the_paper(shared_data: Path) -> None:
     paper = run("paper", S17, items, rate)
     # The fastest capture (a handspring at 4.3 s); the 99.5 % target is not met here yet. 0.86
     # before links across the neck were given the neck's range and unmeasured lengths a
-    # guess's tolerance.
-    assert robust.correct >= 0.9
+    # guess's tolerance, 0.93 before candidates were chosen among the markers a joint may take
+    # (and not among those that coexisted with its own marker).
+    assert robust.correct >= 0.96
     assert robust.correct > paper.correct + 0.1
 
 

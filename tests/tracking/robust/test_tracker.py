@@ -217,7 +217,7 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
          head_pos, head_rot, head_sig, parents, cstart, clist, gp, reach, bl, bs, sk_len, sk_var,
          sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s, gate_x,
          miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
-         untracked_before) = a  # fmt: skip
+         untracked_before, blocked) = a  # fmt: skip
         seen_t_before = seen_t.copy()
         got = tracking_problem(*a)
         pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known,
@@ -226,7 +226,7 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         cidx, cpos, csig, unary, recent = tracking_candidates(
             markers, ids, avail, pred, sig, base, seen_t, t_prev, last_id, parents, cstart,
             clist, bl, bs, growth, gate_s, gate_x, miss, ucap, bonus, kmax, reserve, keep,
-            head_pos, head_sig, noise,
+            head_pos, head_sig, noise, blocked,
         )  # fmt: skip
         ssig = length_sigma(sk_len, sk_var, sk_count, sk_flex, frel, fmm, grel, gmm, cap)
         skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, gp, sk_len, ssig,
