@@ -248,3 +248,30 @@ def test_a_joint_holding_a_wrong_marker_does_not_bar_its_own(shared_data: Path) 
     items = apply_condition(base, "occlusion", rate, seed=3)
     robust = run("robust", S17, items, rate)
     assert robust.correct >= 0.99
+
+
+def test_an_occluded_joint_does_not_take_a_marker_that_was_in_view_beside_its_own() -> None:
+    """A stray marker under one id from 1 s, 300 mm from the hand, moves onto the hand's place
+    when the hand is hidden (2-4 s): it was in view next to the hand's own marker, so it is not
+    the hand's (DTrack gives a returning marker a new id). Before, the hand took it (67 %)."""
+    items, rate = _synth("wave", 5.0)
+    stray = 7_000_000
+    out = []
+    for f, it in enumerate(items):
+        t = f / rate
+        inv = {j: m for m, j in it.truth.labels.items()}
+        ids = it.inputs.marker_ids.tolist()
+        if t >= 1.0 and "l_hand" in inv:
+            lift = 300.0 if t < 2.0 else 15.0
+            p = it.inputs.markers[ids.index(inv["l_hand"])] + np.array([0.0, 0.0, lift])
+            inputs = replace(
+                it.inputs,
+                markers=np.vstack([it.inputs.markers, p[None]]),
+                marker_ids=np.append(it.inputs.marker_ids, stray),
+            )
+            it = Item(inputs, replace(it.truth, ghosts=(*it.truth.ghosts, stray)))
+        out.append(it)
+    out = _hide(out, {"l_hand", "l_tip"}, range(int(2.0 * rate), int(4.0 * rate)))
+    robust = run("robust", S19, out, rate)
+    assert robust.ghosts <= 0.01
+    assert robust.correct >= 0.995
