@@ -19,10 +19,17 @@ from numpy.typing import NDArray
 
 from service.tracking.robust.chains import backtrack, direction_cost, pair_cost, subtree_costs
 from service.tracking.robust.topology import Topology
-from service.tracking.robust.torso import _cross_matrices, _enumerate, best_torso, chirality_cost
+from service.tracking.robust.torso import (
+    _cross_matrices,
+    best_torso,
+    chirality_cost,
+    cross_x,
+    enumerate_x,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 MAX_BRANCH_DEPTH = 3
 GREEDY_ROUNDS = 3
@@ -432,31 +439,33 @@ def edge_tables(
 
 
 @numba.njit(cache=True)
-def _solve_tab(
+def _dp_rows(
     order: IntArray,
     child_start: IntArray,
     child_list: IntArray,
-    torso: IntArray,
-    free_roots: IntArray,
     unary: FloatArray,
     pc: FloatArray,
     dc: FloatArray,
-    cross: FloatArray,
-    la: IntArray,
-    lb: IntArray,
     dir_weight: float,
     dangle: float,
-) -> tuple[IntArray, float]:
-    """:func:`solve_tree` on tabulated pair costs (:func:`edge_tables`, torso ``cross``)."""
+    g: FloatArray,
+    arg: IntArray,
+    dirty: BoolArray,
+) -> None:
+    """The limb DP of :func:`chains.subtree_costs` on tabulated pair costs, in place, for the
+    ``dirty`` joints only (leaves first): the other rows of ``g``/``arg`` are kept, exact where
+    neither the joint's unaries nor any of its descendants' changed."""
     nj, k1 = unary.shape
-    g = np.full((nj, k1), np.inf)
-    arg = np.zeros((nj, k1), np.int64)
     for r in range(nj - 1, 0, -1):
         j = order[r]
+        if not dirty[j]:
+            continue
         for a in range(k1):
             g[j, a] = unary[j, a]
         for ci in range(child_start[j], child_start[j + 1]):
             k = child_list[ci]
+            for a in range(k1):
+                arg[k, a] = 0
             for a in range(k1):
                 if not np.isfinite(g[j, a]):
                     continue
@@ -477,6 +486,25 @@ def _solve_tab(
                         bb = b
                 g[j, a] += best
                 arg[k, a] = bb
+
+
+@numba.njit(cache=True)
+def _root_and_backtrack(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    g: FloatArray,
+    arg: IntArray,
+    pc: FloatArray,
+    dc: FloatArray,
+    x: FloatArray,
+    dir_weight: float,
+    dangle: float,
+) -> tuple[IntArray, float]:
+    """The torso enumeration, the free roots and the backtrack of :func:`solve_tree`."""
+    nj, k1 = g.shape
     slots = np.full(nj, -1, np.int64)
     slots[0] = 0
     total = 0.0
@@ -492,7 +520,7 @@ def _solve_tab(
                         h[t, a] += dc[j, 0, a]
                     if a == 0:
                         h[t, a] += dangle
-        best_slots, total = _enumerate(h, cross, la, lb, nt, k1)
+        best_slots, total = enumerate_x(h, x, nt, k1)
         for t in range(nt):
             slots[torso[t]] = best_slots[t]
     for f in range(free_roots.shape[0]):
@@ -509,6 +537,41 @@ def _solve_tab(
         total += bc
     backtrack(order, child_start, child_list, arg, slots)
     return slots, total
+
+
+@numba.njit(cache=True)
+def _resolve(
+    order: IntArray,
+    child_start: IntArray,
+    child_list: IntArray,
+    torso: IntArray,
+    free_roots: IntArray,
+    unary: FloatArray,
+    pc: FloatArray,
+    dc: FloatArray,
+    x: FloatArray,
+    dir_weight: float,
+    dangle: float,
+    g0: FloatArray,
+    arg0: IntArray,
+    dirty: BoolArray,
+) -> tuple[IntArray, float, FloatArray, IntArray]:
+    """:func:`solve_tree` on tabulated pair costs, re-using the DP rows ``g0``/``arg0`` of a
+    solve that differed only at the ``dirty`` joints (all dirty: a solve from scratch)."""
+    g = g0.copy()
+    arg = arg0.copy()
+    _dp_rows(order, child_start, child_list, unary, pc, dc, dir_weight, dangle, g, arg, dirty)
+    slots, total = _root_and_backtrack(order, child_start, child_list, torso, free_roots, g,
+                                       arg, pc, dc, x, dir_weight, dangle)  # fmt: skip
+    return slots, total, g, arg
+
+
+@numba.njit(cache=True)
+def _dirty_path(parents: IntArray, joint: int, dirty: BoolArray) -> None:
+    """Mark ``joint`` and its ancestors (their subtree costs change with it)."""
+    while joint > 0 and not dirty[joint]:
+        dirty[joint] = True
+        joint = parents[joint]
 
 
 @numba.njit(cache=True)
@@ -529,9 +592,7 @@ def _greedy_tab(
     unary: FloatArray,
     pc: FloatArray,
     dc: FloatArray,
-    cross: FloatArray,
-    la: IntArray,
-    lb: IntArray,
+    x: FloatArray,
     bone_len: FloatArray,
     bone_sig: FloatArray,
     bone_dir: FloatArray,
@@ -543,17 +604,26 @@ def _greedy_tab(
     dangle: float,
     cap: float,
     slots: IntArray,
+    g: FloatArray,
+    arg: IntArray,
 ) -> tuple[IntArray, float]:
     """The greedy duplicate resolution of :func:`solve_exclusive` (``depth`` exhausted)."""
     cost = np.inf
     cur = unary
+    nj, k1 = unary.shape
     for _ in range(GREEDY_ROUNDS):
         u = cur.copy()
         if not _keep_best_holders(cidx, cur, slots, u):
             return slots, cost
+        dirty = np.zeros(nj, np.bool_)
+        for j in range(1, nj):
+            for a in range(k1):
+                if u[j, a] != cur[j, a]:
+                    _dirty_path(parents, j, dirty)
+                    break
         cur = u
-        slots, cost = _solve_tab(order, child_start, child_list, torso, free_roots, cur, pc, dc,
-                                 cross, la, lb, dir_weight, dangle)  # fmt: skip
+        slots, cost, g, arg = _resolve(order, child_start, child_list, torso, free_roots, cur,
+                                       pc, dc, x, dir_weight, dangle, g, arg, dirty)  # fmt: skip
     slots = _drop_duplicates(cidx, slots)
     cost = slots_cost(parents, pair_a, pair_b, chir_left, chir_right, slots, cidx, cpos, csig,
                       cur, bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
@@ -579,9 +649,7 @@ def _branch(
     unary: FloatArray,
     pc: FloatArray,
     dc: FloatArray,
-    cross: FloatArray,
-    la: IntArray,
-    lb: IntArray,
+    x: FloatArray,
     bone_len: FloatArray,
     bone_sig: FloatArray,
     bone_dir: FloatArray,
@@ -594,16 +662,20 @@ def _branch(
     cap: float,
     depth: int,
     bound: float,
+    g0: FloatArray,
+    arg0: IntArray,
+    dirty: BoolArray,
 ) -> tuple[IntArray, float]:
     """:func:`solve_exclusive` below its entry: solve, then branch on the first duplicate.
 
+    ``g0``/``arg0``: the DP rows of the parent problem, which differs at the ``dirty`` joints.
     ``bound`` is the cost of a labeling found earlier in the search. A branch whose relaxed
     optimum (marker exclusivity ignored: a lower bound of everything found inside it) exceeds
     it clearly (by more than rounding) is not explored: none of its labelings could win, as
     the earlier one is kept on ties, so the result is the full search's. Returns +inf then.
     """
-    slots, cost = _solve_tab(order, child_start, child_list, torso, free_roots, unary, pc, dc,
-                             cross, la, lb, dir_weight, dangle)  # fmt: skip
+    slots, cost, g, arg = _resolve(order, child_start, child_list, torso, free_roots, unary, pc,
+                                   dc, x, dir_weight, dangle, g0, arg0, dirty)  # fmt: skip
     if cost > bound + 1e-9 * (1.0 + abs(bound)):
         return slots, np.inf
     j, k = _duplicate_pair(cidx, slots)
@@ -611,21 +683,24 @@ def _branch(
         return slots, cost
     if depth <= 0:
         return _greedy_tab(order, child_start, child_list, torso, free_roots, parents, pair_a,
-                           pair_b, chir_left, chir_right, cidx, cpos, csig, unary, pc, dc,
-                           cross, la, lb, bone_len, bone_sig, bone_dir, dir_weight, pair_len,
-                           pair_sig, axis, chir_weight, dangle, cap, slots)  # fmt: skip
+                           pair_b, chir_left, chir_right, cidx, cpos, csig, unary, pc, dc, x,
+                           bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
+                           chir_weight, dangle, cap, slots, g, arg)  # fmt: skip
     # In any valid labeling j or k does not hold the shared marker: the better of the two.
     best_slots = slots
     best_cost = np.inf
+    nj = unary.shape[0]
     for r in range(2):
         joint = j if r == 0 else k
         u = unary.copy()
         u[joint, slots[joint]] = np.inf
+        path = np.zeros(nj, np.bool_)
+        _dirty_path(parents, joint, path)
         s, c = _branch(order, child_start, child_list, torso, free_roots, parents, pair_a,
-                       pair_b, chir_left, chir_right, cidx, cpos, csig, u, pc, dc, cross, la,
-                       lb, bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
-                       chir_weight, dangle, cap, depth - 1,
-                       min(bound, best_cost))  # fmt: skip
+                       pair_b, chir_left, chir_right, cidx, cpos, csig, u, pc, dc, x, bone_len,
+                       bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis, chir_weight,
+                       dangle, cap, depth - 1, min(bound, best_cost), g, arg,
+                       path)  # fmt: skip
         if r == 0 or c < best_cost:
             best_slots, best_cost = s, c
     return best_slots, best_cost
@@ -664,10 +739,14 @@ def _exclusive(
     cross, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
                                     chir_left, chir_right, axis, chir_weight, dangle,
                                     cap)  # fmt: skip
+    nj, k1 = unary.shape
+    x = cross_x(cross, la, lb, k1)
+    g = np.full((nj, k1), np.inf)
+    arg = np.zeros((nj, k1), np.int64)
     return _branch(order, child_start, child_list, torso, free_roots, parents, pair_a, pair_b,
-                   chir_left, chir_right, cidx, cpos, csig, unary, pc, dc, cross, la, lb,
-                   bone_len, bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis,
-                   chir_weight, dangle, cap, depth, np.inf)  # fmt: skip
+                   chir_left, chir_right, cidx, cpos, csig, unary, pc, dc, x, bone_len,
+                   bone_sig, bone_dir, dir_weight, pair_len, pair_sig, axis, chir_weight,
+                   dangle, cap, depth, np.inf, g, arg, np.ones(nj, np.bool_))  # fmt: skip
 
 
 def solve_subjects(

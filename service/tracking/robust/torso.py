@@ -147,21 +147,57 @@ def _enumerate(
 
     h (T, K1) per-slot costs; m (P, K1, K1) pair costs between the torso joints la[p], lb[p].
     """
+    return enumerate_x(h, cross_x(m, la, lb, k1), nt, k1)
+
+
+@numba.njit(cache=True)
+def cross_x(m: FloatArray, la: IntArray, lb: IntArray, k1: int) -> FloatArray:
+    """(4, 4, K1, K1) pair costs by torso-local joint indices (zero where no pair)."""
     x = np.zeros((4, 4, k1, k1))
     for p in range(la.shape[0]):
         x[la[p], lb[p]] = m[p]
+    return x
+
+
+@numba.njit(cache=True)
+def _sorted_finite(h: FloatArray, hv: FloatArray, sv: IntArray) -> int:
+    """The finite entries of ``h`` (K1,) ascending into ``hv`` with their slots in ``sv``: their
+    count, or -1 when two are equal (then ``np.argsort``'s order of ties is used instead)."""
+    c = 0
+    for a in range(h.shape[0]):
+        v = h[a]
+        if not np.isfinite(v):
+            continue
+        r = c
+        while r > 0 and hv[r - 1] > v:
+            hv[r] = hv[r - 1]
+            sv[r] = sv[r - 1]
+            r -= 1
+        if r > 0 and hv[r - 1] == v:
+            return -1
+        hv[r] = v
+        sv[r] = a
+        c += 1
+    return c
+
+
+@numba.njit(cache=True)
+def enumerate_x(h: FloatArray, x: FloatArray, nt: int, k1: int) -> tuple[IntArray, float]:
+    """:func:`_enumerate` on the pair costs by torso-local indices (:func:`cross_x`)."""
     hv = np.zeros((4, k1))
     sv = np.zeros((4, k1), np.int64)
     nv = np.ones(4, np.int64)
     mn = np.zeros(5)
     for t in range(nt):
-        order = np.argsort(h[t])
-        c = 0
-        for a in order:
-            if np.isfinite(h[t, a]):
-                hv[t, c] = h[t, a]
-                sv[t, c] = a
-                c += 1
+        c = _sorted_finite(h[t], hv[t], sv[t])
+        if c < 0:
+            order = np.argsort(h[t])
+            c = 0
+            for a in order:
+                if np.isfinite(h[t, a]):
+                    hv[t, c] = h[t, a]
+                    sv[t, c] = a
+                    c += 1
         nv[t] = c
         if c == 0:
             return np.zeros(nt, np.int64), np.inf
