@@ -783,6 +783,40 @@ class RobustTracker:
         d[~seen[np.maximum(self.topo.parents, 0)]] = np.nan
         return d
 
+    def _ends_by_twins(self, midx: IntArray, markers: FloatArray, head_pos: FloatArray) -> IntArray:
+        """At the start, the last marker of a limb whose next joint is unseen: which joint?
+
+        Before commit the bones have only anthropometric ranges, wide enough for a forearm and
+        a forearm plus hand alike, and the solve gives a lone end marker to the joint nearer
+        the root (a hand marker labeled the wrist while the wrist's own is hidden; the bones
+        learned at commit then keep it so). Where the twin limb shows both joints, the marker
+        is the one whose twin distance from the parent (the twin's bone, or its bone plus the
+        next) it fits: a left and a right forearm differ by a few percent, a forearm and a
+        forearm-plus-hand by the hand.
+        """
+        tp = self.topo
+        par, tw = tp.parents, tp.mirror
+        out = midx
+        for j in range(1, tp.n_joints):
+            q, k0, k1 = int(par[j]), int(tp.child_start[j]), int(tp.child_start[j + 1])
+            if out[j] < 0 or k1 - k0 != 1 or int(tw[j]) == j:
+                continue
+            k = int(tp.child_list[k0])
+            jt, kt, qt = int(tw[j]), int(tw[k]), int(tw[q]) if q > 0 else 0
+            if out[k] >= 0 or min(out[jt], out[kt]) < 0 or (qt > 0 and out[qt] < 0):
+                continue
+            if q > 0 and out[q] < 0:
+                continue
+            anchor = head_pos if q == 0 else markers[out[q]]
+            anchor_t = head_pos if qt == 0 else markers[out[qt]]
+            d = float(np.linalg.norm(markers[out[j]] - anchor))
+            bone = float(np.linalg.norm(markers[out[jt]] - anchor_t))
+            skip = float(np.linalg.norm(markers[out[kt]] - anchor_t))
+            if abs(d - skip) < abs(d - bone):
+                out = out.copy()
+                out[k], out[j] = out[j], -1
+        return out
+
     def _finish_free(
         self,
         subj: _Subject,
@@ -796,6 +830,7 @@ class RobustTracker:
         p = self.params
         nj = self.topo.n_joints
         midx = free.prune_implausible(midx, markers, head_pos, self.topo, self._bone_ref, p)
+        midx = self._ends_by_twins(midx, markers, head_pos)
         seen = midx >= 0
         seen[0] = True
         pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)

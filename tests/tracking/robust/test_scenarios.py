@@ -275,3 +275,14 @@ def test_an_occluded_joint_does_not_take_a_marker_that_was_in_view_beside_its_ow
     robust = run("robust", S19, out, rate)
     assert robust.ghosts <= 0.01
     assert robust.correct >= 0.995
+
+
+def test_a_limb_end_seen_without_its_joint_at_the_start_goes_by_the_twin_limb() -> None:
+    """An ankle hidden for the first second: the lone foot marker is the foot's, as the twin
+    leg's shank-plus-foot distance says (before, the start gave it to the ankle and the bones
+    learned at commit kept it so: 90 %)."""
+    items, rate = _synth("walk", 4.0)
+    items = _hide(items, {"l_ankle"}, range(int(1.0 * rate)))
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.99
+    assert robust.longest_wrong <= 3
