@@ -581,3 +581,53 @@ def wait_if_ambiguous(
         for a in range(k1):
             if rival[a]:
                 unary[j, a] = np.inf
+
+
+@numba.njit(cache=True)
+def born_times(
+    ids: IntArray, valid: BoolArray, prev_ids: IntArray, prev_born: FloatArray, t: float
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Since when each marker id is in view: the map (sorted ids, times) of this frame's valid
+    ids (an id seen in the last frame keeps its time from ``prev_ids``/``prev_born``, a new one
+    gets ``t``), and per marker of the frame (n,) its id's time in that map (``t`` if absent)."""
+    n = ids.shape[0]
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if valid[i]:
+            keep[m] = ids[i]
+            m += 1
+    new_ids = np.sort(keep[:m])
+    new_born = np.empty(m)
+    for r in range(m):
+        k = np.searchsorted(prev_ids, new_ids[r])
+        found = k < prev_ids.shape[0] and prev_ids[k] == new_ids[r]
+        new_born[r] = prev_born[k] if found else t
+    now = np.empty(n)
+    for i in range(n):
+        k = np.searchsorted(new_ids, ids[i])
+        now[i] = new_born[k] if k < m and new_ids[k] == ids[i] else t
+    return new_ids, new_born, now
+
+
+@numba.njit(cache=True)
+def coexisted_markers(
+    seen_t: FloatArray,
+    t_prev: float,
+    agreed: BoolArray,
+    born: FloatArray,
+    ids: IntArray,
+    lost_id: IntArray,
+) -> BoolArray:
+    """(J, n) :meth:`RobustTracker._coexisted`: for each joint measured before but not in the
+    last frame processed (with the state-free solve agreeing), the markers in view since
+    before its last measurement under an id other than its own last one."""
+    nj = seen_t.shape[0]
+    n = ids.shape[0]
+    out = np.zeros((nj, n), np.bool_)
+    for j in range(1, nj):
+        if not (np.isfinite(seen_t[j]) and seen_t[j] < t_prev - 1e-9 and agreed[j]):
+            continue
+        for i in range(n):
+            out[j, i] = born[i] < seen_t[j] - 1e-9 and ids[i] != lost_id[j]
+    return out

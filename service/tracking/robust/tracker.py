@@ -36,7 +36,12 @@ from service.tracking.robust.bones import (
     reference_lengths,
 )
 from service.tracking.robust.bookkeeping import take_labeling
-from service.tracking.robust.candidates import tracking_problem, wait_if_ambiguous
+from service.tracking.robust.candidates import (
+    born_times,
+    coexisted_markers,
+    tracking_problem,
+    wait_if_ambiguous,
+)
 from service.tracking.robust.confidence import (
     clean_markers,
     finite_bodies,
@@ -156,7 +161,10 @@ class RobustTracker:
         self._rate_est: float | None = None
         self._frames = 0
         self._restarts = 0
-        self._born: dict[int, float] = {}
+        # Since when each marker id is in view: sorted ids and times (``born_times``).
+        self._born_ids = np.zeros(0, np.int64)
+        self._born_t = np.zeros(0)
+        self._born_now = np.zeros(0)  # per marker of the current frame
 
     def update(self, frame: FrameInput) -> TrackResult:
         """Label one frame. Never raises: odd input gives an empty or partial result."""
@@ -190,8 +198,9 @@ class RobustTracker:
         # gate, noise and "seen last frame" test uses the time since the last frame processed.
         dt = (t - prev_t) if prev_t is not None and t > prev_t else 1.0 / self.rate
         heads = self._heads(frame)
-        born = self._born
-        self._born = {i: born.get(i, t) for i in ids[valid].tolist()}  # id -> s in view since
+        self._born_ids, self._born_t, self._born_now = born_times(
+            ids, valid, self._born_ids, self._born_t, t
+        )
         p = self.params
         restarts_before = self._restarts
         problems: list[Problem] = []
@@ -535,17 +544,8 @@ class RobustTracker:
         new id, so a marker visible under one id since before then is not the joint's. (CMU
         85_02: the hand, hidden for 1.7 s, took the shoulder's marker in a handspring.)"""
         m = subj.motion
-        nj = m.seen_t.shape[0]
-        out = np.zeros((nj, ids.shape[0]), np.bool_)
-        unseen = np.isfinite(m.seen_t) & (m.seen_t < m.t - 1e-9) & subj.agreed
-        unseen[0] = False
-        if not unseen.any() or ids.shape[0] == 0:
-            return out
-        born = np.array([self._born.get(i, t) for i in ids.tolist()])
-        js = np.flatnonzero(unseen)
-        out[js] = (born[None, :] < m.seen_t[js, None] - 1e-9) & (
-            ids[None, :] != subj.lost_id[js, None]
-        )
+        out: BoolArray = coexisted_markers(m.seen_t, m.t, subj.agreed, self._born_now, ids,
+                                           subj.lost_id)  # fmt: skip
         return out
 
     def _bridge(

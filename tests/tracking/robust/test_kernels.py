@@ -613,3 +613,35 @@ def test_pruned_exclusive_search_equals_the_full_search_on_crowded_problems(seed
         want = _exclusive_reference(topo, prob, depth)
         np.testing.assert_array_equal(got[0], want[0])
         assert got[1] == want[1]
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_born_times_and_coexisted_markers_match_the_dict_and_numpy_code(seed: int) -> None:
+    """The id -> in-view-since map and the coexisting-marker mask against the former dict
+    comprehension and numpy broadcast of ``RobustTracker``."""
+    from service.tracking.robust.candidates import born_times, coexisted_markers
+
+    rng = np.random.default_rng(seed)
+    born: dict[int, float] = {}
+    prev_ids, prev_t = np.zeros(0, np.int64), np.zeros(0)
+    for f in range(30):
+        t = 0.01 * f
+        n = int(rng.integers(0, 12))
+        ids = rng.integers(0, 15, n).astype(np.int64)  # repeats and returning ids
+        valid = rng.random(n) < 0.9
+        born = {i: born.get(i, t) for i in ids[valid].tolist()}  # the former code
+        prev_ids, prev_t, now = born_times(ids, valid, prev_ids, prev_t, t)
+        assert dict(zip(prev_ids.tolist(), prev_t.tolist(), strict=True)) == born
+        np.testing.assert_array_equal(now, [born.get(i, t) for i in ids.tolist()])
+        nj = 5
+        seen_t = np.where(rng.random(nj) < 0.8, rng.uniform(-0.1, t, nj), -np.inf)
+        t_prev = t - 0.01
+        agreed = rng.random(nj) < 0.8
+        lost_id = rng.integers(-1, 15, nj).astype(np.int64)
+        want = np.zeros((nj, n), np.bool_)
+        unseen = np.isfinite(seen_t) & (seen_t < t_prev - 1e-9) & agreed
+        unseen[0] = False
+        js = np.flatnonzero(unseen)
+        want[js] = (now[None, :] < seen_t[js, None] - 1e-9) & (ids[None, :] != lost_id[js, None])
+        got = coexisted_markers(seen_t, t_prev, agreed, now, ids, lost_id)
+        np.testing.assert_array_equal(got, want)
