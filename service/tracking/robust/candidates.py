@@ -631,3 +631,31 @@ def coexisted_markers(
         for i in range(n):
             out[j, i] = born[i] < seen_t[j] - 1e-9 and ids[i] != lost_id[j]
     return out
+
+
+@numba.njit(cache=True)
+def forbid_coexisting(
+    cidx: IntArray,
+    unary: FloatArray,
+    recent: BoolArray,
+    seen_t: FloatArray,
+    ids: IntArray,
+    coexist_ids: IntArray,
+    coexist_bits: IntArray,
+) -> None:
+    """A joint measured before but occluded now may not take a marker whose id sat unlabeled
+    next to it while it was measured (bit j of that id's mask; ``unary`` +inf in place)."""
+    nj, k1 = cidx.shape
+    for j in range(nj):
+        if not (np.isfinite(seen_t[j]) and not recent[j]):
+            continue
+        for a in range(k1):
+            i = cidx[j, a]
+            if i < 0:
+                continue
+            bits = 0
+            for r in range(coexist_ids.shape[0]):
+                if coexist_ids[r] == ids[i]:
+                    bits = coexist_bits[r]
+            if (bits >> j) & 1 == 1:
+                unary[j, a] = np.inf

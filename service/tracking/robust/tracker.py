@@ -39,6 +39,7 @@ from service.tracking.robust.bookkeeping import take_labeling
 from service.tracking.robust.candidates import (
     born_times,
     coexisted_markers,
+    forbid_coexisting,
     tracking_problem,
     wait_if_ambiguous,
 )
@@ -522,15 +523,12 @@ class RobustTracker:
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         if any_occluded and subj.coexist:
-            occluded = np.isfinite(subj.motion.seen_t) & ~recent
-            masks = np.array([subj.coexist.get(int(i), 0) for i in ids.tolist()], np.int64)
-            cm = masks[np.maximum(cidx, 0)]
-            bad = (
-                (cidx >= 0)
-                & occluded[:, None]
-                & ((cm >> np.arange(cidx.shape[0])[:, None]) & 1 == 1)
-            )
-            unary[bad] = np.inf
+            if ids.shape[0] == 0:  # as the former numpy indexing here: the frame is dropped
+                raise IndexError("a frame without markers: dropped")
+            forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids,
+                              np.fromiter(subj.coexist.keys(), np.int64, len(subj.coexist)),
+                              np.fromiter(subj.coexist.values(), np.int64,
+                                          len(subj.coexist)))  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),

@@ -645,3 +645,25 @@ def test_born_times_and_coexisted_markers_match_the_dict_and_numpy_code(seed: in
         want[js] = (now[None, :] < seen_t[js, None] - 1e-9) & (ids[None, :] != lost_id[js, None])
         got = coexisted_markers(seen_t, t_prev, agreed, now, ids, lost_id)
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_forbid_coexisting_matches_the_numpy_mask(seed: int) -> None:
+    from service.tracking.robust.candidates import forbid_coexisting
+
+    rng = np.random.default_rng(seed)
+    nj, k1, n = 6, 4, 9
+    cidx = np.where(rng.random((nj, k1)) < 0.7, rng.integers(0, n, (nj, k1)), -1)
+    unary = rng.uniform(0, 5, (nj, k1))
+    recent = rng.random(nj) < 0.5
+    seen_t = np.where(rng.random(nj) < 0.8, rng.uniform(0, 1, nj), -np.inf)
+    ids = rng.integers(100, 115, n).astype(np.int64)
+    coexist = {int(i): int(rng.integers(0, 1 << nj)) for i in rng.choice(ids, 4)}
+    want = unary.copy()
+    occluded = np.isfinite(seen_t) & ~recent  # the former numpy code of _tracking_problem
+    masks = np.array([coexist.get(int(i), 0) for i in ids.tolist()], np.int64)
+    cm = masks[np.maximum(cidx, 0)]
+    want[(cidx >= 0) & occluded[:, None] & ((cm >> np.arange(nj)[:, None]) & 1 == 1)] = np.inf
+    forbid_coexisting(cidx, unary, recent, seen_t, ids, np.array(list(coexist), np.int64),
+                      np.array(list(coexist.values()), np.int64))  # fmt: skip
+    np.testing.assert_array_equal(unary, want)
