@@ -18,8 +18,9 @@ re-initializations and p99 the worst of them.
 
 Metrics (the tracker is cold-started, nothing from ground truth): fraction of visible marker
 labels correct over the whole sequence; fraction of ghost markers given a joint; time from the
-first frame with every joint visible to the first fully correct frame; the longest run of frames
-a joint's visible marker is mislabeled; how often a measured joint reported with confidence
+first frame with every joint visible to the first fully correct frame ("-": never all
+visible); the longest run of frames a joint's visible marker is mislabeled (from the first frame
+with every visible marker right); how often a measured joint reported with confidence
 >= 0.9 is wrong; per-frame time (p50 / p99) and headroom over 300 Hz (frames/s / 300).
 
     python -m bench robust
@@ -262,6 +263,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
     times: list[float] = []
     first_visible: int | None = None
     first_correct: int | None = None
+    first_ok: int | None = None
     streak: dict[str, int] = {}
     longest = 0
     reinits = 0
@@ -302,7 +304,7 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
             all_ok &= ok
             key = f"{(it.truth.subjects or {}).get(mid, '')}/{joint}"
             streak[key] = 0 if ok else streak.get(key, 0) + 1
-            if first_correct is not None:
+            if first_ok is not None:
                 longest = max(longest, streak[key])
         for g in it.truth.ghosts:
             n_ghost += 1
@@ -312,14 +314,17 @@ def run(tracker_kind: str, skeleton: Skeleton, items: Iterable[Item], rate: floa
             first_visible = f
         if first_correct is None and first_visible is not None and all_ok and it.truth.labels:
             first_correct = f
+        if first_ok is None and all_ok and it.truth.labels:
+            first_ok = f  # wrong runs count from here: a start has its own metric
     t = np.array(times) * 1e3
     return Score(
         frames=frames,
         correct=n_ok / max(n_vis, 1),
         ghosts=n_ghost_lab / n_ghost if n_ghost else float("nan"),
-        first_correct_s=(first_correct - (first_visible or 0)) / rate
-        if first_correct is not None
-        else float("inf"),
+        # NaN ("-"): every joint was never in view at once (a short capture under dropouts)
+        first_correct_s=(first_correct - first_visible) / rate
+        if first_correct is not None and first_visible is not None
+        else (float("inf") if first_visible is not None else float("nan")),
         longest_wrong=longest,
         confident_wrong=n_conf_bad / max(n_conf, 1),
         p50_ms=float(np.percentile(t, 50)) if t.size else 0.0,
@@ -341,7 +346,7 @@ def combine(scores: list[Score]) -> Score:
         frames=scores[0].frames,
         correct=float(np.mean([x.correct for x in scores])),
         ghosts=float(np.mean(ghosts)) if ghosts else float("nan"),
-        first_correct_s=max(x.first_correct_s for x in scores),
+        first_correct_s=_worst([x.first_correct_s for x in scores]),
         longest_wrong=max(x.longest_wrong for x in scores),
         confident_wrong=float(np.mean([x.confident_wrong for x in scores])),
         p50_ms=float(np.mean([x.p50_ms for x in scores])),
@@ -353,6 +358,12 @@ def combine(scores: list[Score]) -> Score:
         unscored=scores[0].unscored,
         worst=min(x.correct for x in scores),
     )
+
+
+def _worst(values: list[float]) -> float:
+    """The largest of ``values`` that is a number (NaN: none is)."""
+    known = [v for v in values if v == v]
+    return max(known) if known else float("nan")
 
 
 def _same_subject(truth: TruthFrame, mid: int, subject_id: str) -> bool:
