@@ -27,55 +27,112 @@ def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
     """
     if not _any_move(tracked, free_):
         return []
-    t = tracked.copy()
-    t[0] = -1
-    f = free_.copy()
-    f[0] = -1
-    where_t = {int(m): j for j, m in enumerate(t.tolist()) if m >= 0}
-    where_f = {int(m): j for j, m in enumerate(f.tolist()) if m >= 0}
-    moving = {
-        m: (where_t[m], where_f[m]) for m in where_t if m in where_f and where_t[m] != where_f[m]
-    }
-    if not moving:
-        return []
-    # union-find over joints connected by a move
-    root = {j: j for pair in moving.values() for j in pair}
+    hybs, count = _groups(tracked, free_)
+    return [hybs[g] for g in range(count)]
 
-    def find(j: int) -> int:
-        while root[j] != j:
-            root[j] = root[root[j]]
-            j = root[j]
-        return j
 
-    for a, b in moving.values():
-        root[find(a)] = find(b)
-    groups: dict[int, list[int]] = {}
-    for m, (a, _) in moving.items():
-        groups.setdefault(find(a), []).append(m)
-    out = []
-    for ms in groups.values():
+@numba.njit(cache=True)
+def _last_joint(labels: IntArray, m: int) -> int:
+    """The last joint (not the head) of ``labels`` holding marker ``m``, else -1."""
+    out = -1
+    for j in range(1, labels.shape[0]):
+        if labels[j] == m:
+            out = j
+    return out
+
+
+@numba.njit(cache=True)
+def _root(parent: IntArray, j: int) -> int:
+    while parent[j] != j:
+        j = parent[j]
+    return j
+
+
+@numba.njit(cache=True)
+def _groups(tracked: IntArray, free_: IntArray) -> tuple[IntArray, int]:
+    """The corrections of :func:`relabelings` as rows of a (G, J) array, and their count.
+
+    Moves in the order of the markers' first joint in ``tracked``; a group per connected set
+    of joints, in the order of its first move; within a group, its moves in that order.
+    """
+    nj = tracked.shape[0]
+    mv_m = np.empty(nj, np.int64)
+    mv_a = np.empty(nj, np.int64)
+    mv_b = np.empty(nj, np.int64)
+    n = 0
+    for j in range(1, nj):
+        m = tracked[j]
+        if m < 0 or _first_joint(tracked, m) != j:
+            continue  # a marker twice in the tracked labeling moves once (from its last joint)
+        a = _last_joint(tracked, m)
+        b = _last_joint(free_, m)
+        if b >= 0 and a != b:
+            mv_m[n] = m
+            mv_a[n] = a
+            mv_b[n] = b
+            n += 1
+    out = np.empty((n, nj), np.int64)
+    if n == 0:
+        return out, 0
+    parent = np.arange(nj)
+    for r in range(n):
+        ra = _root(parent, mv_a[r])
+        rb = _root(parent, mv_b[r])
+        if ra != rb:
+            parent[ra] = rb
+    group_root = np.full(n, -1, np.int64)
+    groups = 0
+    count = 0
+    for r in range(n):
+        root = _root(parent, mv_a[r])
+        seen_before = False
+        for q in range(r):
+            if _root(parent, mv_a[q]) == root:
+                seen_before = True
+                break
+        if seen_before:
+            continue
+        group_root[groups] = root
+        groups += 1
+    for gi in range(groups):
+        root = group_root[gi]
         hyb = tracked.copy()
-        for m in ms:
-            hyb[moving[m][0]] = -1
+        for r in range(n):
+            if _root(parent, mv_a[r]) == root:
+                hyb[mv_a[r]] = -1
         ok = True
-        for m in ms:
-            j = moving[m][1]
+        for r in range(n):
+            if _root(parent, mv_a[r]) != root:
+                continue
+            j = mv_b[r]
             if hyb[j] >= 0:
                 ok = False  # would push out a tracked marker that the group does not move
                 break
-            hyb[j] = m
+            hyb[j] = mv_m[r]
         if not ok:
             continue
         # A joint the group leaves empty takes the marker the state-free solve gives it when
         # tracking leaves that one unlabeled: an occluded hip that took the wrist marker
         # resting on it gives it back and takes its own returning marker, and the set of
         # joints seen stays what tracking has (no marker is added without a joint losing one).
-        for m in ms:
-            j = moving[m][0]
-            if hyb[j] < 0 and f[j] >= 0 and int(f[j]) not in where_t:
-                hyb[j] = f[j]
-        out.append(hyb)
-    return out
+        for r in range(n):
+            if _root(parent, mv_a[r]) != root:
+                continue
+            j = mv_a[r]
+            if hyb[j] < 0 and free_[j] >= 0 and j > 0 and _last_joint(tracked, free_[j]) < 0:
+                hyb[j] = free_[j]
+        out[count] = hyb
+        count += 1
+    return out, count
+
+
+@numba.njit(cache=True)
+def _first_joint(labels: IntArray, m: int) -> int:
+    """The first joint (not the head) of ``labels`` holding marker ``m``, else -1."""
+    for j in range(1, labels.shape[0]):
+        if labels[j] == m:
+            return j
+    return -1
 
 
 @numba.njit(cache=True)

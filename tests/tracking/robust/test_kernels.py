@@ -667,3 +667,72 @@ def test_forbid_coexisting_matches_the_numpy_mask(seed: int) -> None:
     forbid_coexisting(cidx, unary, recent, seen_t, ids, np.array(list(coexist), np.int64),
                       np.array(list(coexist.values()), np.int64))  # fmt: skip
     np.testing.assert_array_equal(unary, want)
+
+
+def _relabelings_reference(tracked, free_):  # type: ignore[no-untyped-def]
+    """The former dict / union-find implementation of ``reid.relabelings``."""
+    t = tracked.copy()
+    t[0] = -1
+    f = free_.copy()
+    f[0] = -1
+    where_t = {int(m): j for j, m in enumerate(t.tolist()) if m >= 0}
+    where_f = {int(m): j for j, m in enumerate(f.tolist()) if m >= 0}
+    moving = {
+        m: (where_t[m], where_f[m]) for m in where_t if m in where_f and where_t[m] != where_f[m]
+    }
+    root = {j: j for pair in moving.values() for j in pair}
+
+    def find(j: int) -> int:
+        while root[j] != j:
+            root[j] = root[root[j]]
+            j = root[j]
+        return j
+
+    for a, b in moving.values():
+        root[find(a)] = find(b)
+    groups: dict[int, list[int]] = {}
+    for m, (a, _) in moving.items():
+        groups.setdefault(find(a), []).append(m)
+    out = []
+    for ms in groups.values():
+        hyb = tracked.copy()
+        for m in ms:
+            hyb[moving[m][0]] = -1
+        ok = True
+        for m in ms:
+            j = moving[m][1]
+            if hyb[j] >= 0:
+                ok = False
+                break
+            hyb[j] = m
+        if not ok:
+            continue
+        for m in ms:
+            j = moving[m][0]
+            if hyb[j] < 0 and f[j] >= 0 and int(f[j]) not in where_t:
+                hyb[j] = f[j]
+        out.append(hyb)
+    return out
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_compiled_relabelings_match_the_dict_implementation(seed: int) -> None:
+    from service.tracking.robust.reid import relabelings
+
+    rng = np.random.default_rng(seed)
+    nj = int(rng.integers(3, 19))
+    n = int(rng.integers(1, nj + 4))
+    tracked = np.where(rng.random(nj) < 0.7, rng.integers(0, n, nj), -1).astype(np.int64)
+    if seed % 2:  # exclusive labelings, as the solver gives
+        tracked = np.where(rng.random(nj) < 0.7, rng.permutation(max(n, nj))[:nj], -1)
+        tracked = tracked.astype(np.int64)
+    free_ = tracked.copy()
+    swap = rng.permutation(nj)[: int(rng.integers(0, nj))]
+    free_[swap] = free_[rng.permutation(swap)]  # moves, swaps, shifts
+    free_[rng.random(nj) < 0.2] = -1
+    free_[rng.random(nj) < 0.15] = rng.integers(0, n + 3)
+    got = relabelings(tracked, free_)
+    want = _relabelings_reference(tracked, free_)
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
