@@ -97,6 +97,7 @@ class _Subject:
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
     coexist: dict[int, int] = field(default_factory=dict)  # marker id -> bitmask of joints
+    rivals: dict[int, int] = field(default_factory=dict)  # marker id -> joints it rivalled at start
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
@@ -246,7 +247,7 @@ class RobustTracker:
                                                rot, pred, sig, t, problems[s].axis)  # fmt: skip
                 reinit += n
             else:
-                res = self._finish_free(subj, labels[s], markers, pos, rot, t, dt)
+                res = self._finish_free(subj, labels[s], markers, ids, pos, rot, t, dt, problems[s])
             results.append(res)
         present |= {b for b, _, _ in coasting}
         for body_id, subj in list(self._subjects.items()):
@@ -290,6 +291,16 @@ class RobustTracker:
             meas = (r.status == int(JointStatus.MEASURED)) & subj.agree
             meas[0] = False
             bits = near_joint_bits(markers, idx, r.positions, meas, subj.bones.mean).tolist()
+            if subj.rivals:
+                # A marker that rivalled the joint's marker at the start lost on a prior that
+                # could not tell the two apart: its sitting by the joint says nothing about
+                # which is the joint's (PiG motion: the start took LPSI for the left pelvis
+                # marker, and LASI, there all along, was barred for the rest of the capture).
+                free_ids = set(ids[idx].tolist())  # a rival labeled or gone is one no more
+                subj.rivals = {m: b for m, b in subj.rivals.items() if m in free_ids}
+                bits = [
+                    b & ~subj.rivals.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)
+                ]
             old = subj.coexist
             subj.coexist = {
                 m: old.get(m, 0) | b for m, b in zip(ids[idx].tolist(), bits, strict=True)
@@ -820,10 +831,12 @@ class RobustTracker:
         subj: _Subject,
         midx: IntArray,
         markers: FloatArray,
+        ids: IntArray,
         head_pos: FloatArray,
         head_rot: FloatArray,
         t: float,
         dt: float,
+        prob: Problem,
     ) -> SubjectResult:
         p = self.params
         nj = self.topo.n_joints
@@ -859,6 +872,8 @@ class RobustTracker:
         conf = np.where(seen, 0.3, 0.0) if valid else np.zeros(nj)
         if valid and subj.stable >= p.commit_frames:
             self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
+            rivals = self._start_rivals(prob, midx)
+            subj.rivals = {int(ids[i]): b for i, b in rivals.items()}
             conf = np.where(seen, 0.6, 0.0)
         conf[0] = 1.0
         status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.MISSING))
@@ -879,6 +894,72 @@ class RobustTracker:
             status=status.astype(np.int64),
             joint_confidence=conf.astype(np.float64),
         )
+
+    def _start_rivals(self, prob: Problem, midx: IntArray) -> dict[int, int]:
+        """Marker index -> bitmask of the joints it was a rival for in the start labeling
+        ``midx``: another free candidate of the joint, closer to the chosen marker than the
+        joint's shortest child bone could be (a spare marker by the joint's own, as in
+        :meth:`_wait_if_ambiguous`), whose local cost (unary, bones and directions to the
+        labeled neighbours, torso pairs: the solver's terms, with the markers' own noise left
+        out) is within ``reid_margin`` of the chosen one's: the start's prior could not tell
+        the two apart."""
+        p = self.params
+        tp = self.topo
+        nj = tp.n_joints
+        rivals: dict[int, int] = {}
+        used = set(int(m) for m in midx[1:].tolist() if m >= 0)
+        slot = np.zeros(nj, np.int64)
+        for j in range(1, nj):
+            if midx[j] >= 0:
+                hit = np.flatnonzero(prob.cidx[j] == midx[j])
+                slot[j] = int(hit[0]) if hit.shape[0] else 0
+        in_torso = {int(x) for x in tp.torso.tolist()}
+        lo_rel = p.prior_range[0]
+
+        def local(j: int, a: int) -> float:
+            c = float(prob.unary[j, a])
+            x = prob.cpos[j, a]
+            q = int(tp.parents[j])
+            nbrs = [(q, j)] if q == 0 or midx[q] >= 0 else []
+            for k in tp.child_list[tp.child_start[j] : tp.child_start[j + 1]].tolist():
+                if midx[k] >= 0:
+                    nbrs.append((k, k))
+            for o, bone in nbrs:
+                y = prob.cpos[o, slot[o]] if o != 0 else prob.cpos[0, 0]
+                e = float(np.linalg.norm(x - y)) - float(prob.bone_len[bone])
+                c += min(0.5 * e * e / float(prob.bone_sig[bone]) ** 2, p.pair_cap)
+                if prob.dir_weight > 0.0:
+                    child, parent = (x, y) if bone == j else (y, x)
+                    v = child - parent
+                    n = float(np.linalg.norm(v))
+                    cosv = float(v @ prob.bone_dir[bone]) / n if n > 0 else -1.0
+                    c += prob.dir_weight * 0.5 * (1.0 - cosv)
+            if j in in_torso:
+                pairs = zip(tp.pair_a.tolist(), tp.pair_b.tolist(), strict=True)
+                for i, (pa, pb) in enumerate(pairs):
+                    o = pb if pa == j else (pa if pb == j else -1)
+                    if o < 0 or midx[o] < 0:
+                        continue
+                    e = float(np.linalg.norm(x - prob.cpos[o, slot[o]])) - float(prob.pair_len[i])
+                    c += min(0.5 * e * e / float(prob.pair_sig[i]) ** 2, p.pair_cap)
+            return c
+
+        for j in range(1, nj):
+            a0 = int(slot[j])
+            if midx[j] < 0 or a0 == 0:
+                continue
+            kids = tp.child_list[tp.child_start[j] : tp.child_start[j + 1]].tolist()
+            gap = min((lo_rel * float(prob.bone_len[k]) for k in kids), default=np.inf)
+            c0 = local(j, a0)
+            for a in range(1, prob.cidx.shape[1]):
+                i = int(prob.cidx[j, a])
+                if i < 0 or i == midx[j] or i in used or not np.isfinite(prob.unary[j, a]):
+                    continue
+                if float(np.linalg.norm(prob.cpos[j, a] - prob.cpos[j, a0])) >= gap:
+                    continue
+                if local(j, a) < c0 + p.reid_margin:
+                    rivals[i] = rivals.get(i, 0) | (1 << j)
+        return rivals
 
     def _commit(
         self,
