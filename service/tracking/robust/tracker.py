@@ -555,6 +555,10 @@ class RobustTracker:
         m = subj.motion
         out: BoolArray = coexisted_markers(m.seen_t, m.t, subj.agreed, self._born_now, ids,
                                            subj.lost_id)  # fmt: skip
+        if subj.rivals:  # nor one that lost the start to it on a prior that could not tell
+            nj = m.seen_t.shape[0]
+            riv = np.array([subj.rivals.get(i, 0) for i in ids.tolist()], np.int64)
+            out &= ((riv[None, :] >> np.arange(nj)[:, None]) & 1) == 0
         return out
 
     def _bridge(
