@@ -738,7 +738,7 @@ def _exclusive(
                          dir_weight, cap)  # fmt: skip
     cross, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
                                     chir_left, chir_right, axis, chir_weight, dangle,
-                                    cap)  # fmt: skip
+                                    cap, unary)  # fmt: skip
     nj, k1 = unary.shape
     x = cross_x(cross, la, lb, k1)
     g = np.full((nj, k1), np.inf)

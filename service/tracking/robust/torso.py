@@ -49,8 +49,12 @@ def _cross_matrices(
     chir_weight: float,
     dangle: float,
     cap: float,
+    usable: FloatArray,
 ) -> tuple[FloatArray, IntArray, IntArray]:
-    """(P, K1, K1) costs of each torso pair by slots, and the pairs' torso-local indices."""
+    """(P, K1, K1) costs of each torso pair by slots, and the pairs' torso-local indices.
+
+    Only slots with a finite ``usable`` (J, K1) (unary or subtree cost) are filled: the
+    enumeration never reads the others (left 0)."""
     k1 = cidx.shape[1]
     npair = pair_a.shape[0]
     m = np.zeros((npair, k1, k1))
@@ -73,8 +77,10 @@ def _cross_matrices(
                 q = qq
                 flip = True
         for a in range(k1):
+            if not np.isfinite(usable[i, a]):
+                continue
             for b in range(k1):
-                if a == 0 and b == 0:
+                if (a == 0 and b == 0) or not np.isfinite(usable[k, b]):
                     continue
                 if a > 0 and b > 0 and cidx[i, a] >= 0 and cidx[i, a] == cidx[k, b]:
                     m[p, a, b] = np.inf
@@ -135,7 +141,7 @@ def best_torso(
                     h[t, a] += dangle
     m, la, lb = _cross_matrices(torso, cidx, cpos, csig, pair_a, pair_b, pair_len, pair_sig,
                                 chir_left, chir_right, axis, chir_weight, dangle,
-                                cap)  # fmt: skip
+                                cap, g)  # fmt: skip
     return _enumerate(h, m, la, lb, nt, k1)
 
 
