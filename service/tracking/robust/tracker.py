@@ -58,6 +58,7 @@ from service.tracking.robust.solver import (
     Problem,
     assigned_markers,
     claim_markers,
+    slots_cost,
     solve_exclusive,
     solve_subjects,
 )
@@ -150,6 +151,7 @@ class RobustTracker:
         self._reach_max = float(np.max(free.reach(self.topo, self._bone_ref)))
         # Links from the head body to the trunk cross the neck (see Params.neck_flex_rel).
         self._bone_flex = np.where(par == 0, self.params.neck_flex_rel, 0.0)
+        self._mirror_chains = skeleton.mirror_chains()
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
         self.reset()
@@ -452,8 +454,9 @@ class RobustTracker:
                                self._reach_max)  # fmt: skip
         if base[2, 2] >= UPRIGHT_COS:
             subj.start_frame = yaw
-            return self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
-                                         head_dir)  # fmt: skip
+            upright = self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
+                                            head_dir)  # fmt: skip
+            return self._by_twin_limbs(upright, markers)
         subj.lying = True
         first = self._free_problem_in(subj, markers, available, head_pos, head_rot, base,
                                       head_dir)  # fmt: skip
@@ -468,6 +471,58 @@ class RobustTracker:
         subj.start_frame = frame
         return self._free_problem_in(subj, markers, available, head_pos, head_rot, frame,
                                      self._bone_dir @ frame.T)  # fmt: skip
+
+    def _by_twin_limbs(self, prob: Problem, markers: FloatArray) -> Problem:
+        """A start problem whose limbs with a hidden joint take their twin limb's lengths.
+
+        With a joint of a limb hidden, the anthropometric ranges fit the markers below it
+        shifted by one joint as well (a wrist, hand and fingertip marker below a hidden elbow
+        labeled hand, tip and nothing): left and right limbs are alike, so where this
+        frame's labeling sees the twin limb whole, the hidden limb's bones are expected at
+        the twin's lengths (within what twins may differ: ``symmetry_rel`` + ``symmetry_mm``).
+        Upright starts only: lying or rolling (numediart) the first labeling is too unsure to
+        lend its lengths (numediart lost 10-20 points).
+        """
+        sk, p = self.skeleton, self.params
+        pairs = self._mirror_chains
+        if not pairs:
+            return prob
+        slots, cost = solve_exclusive(self.topo, prob, p.chirality_cost, p.pair_cap)
+        midx = assigned_markers(prob, slots)
+        seen = midx >= 0
+        seen[0] = True
+        bl, bs = prob.bone_len, prob.bone_sig
+        changed = False
+        root = math.sqrt(2.0 * p.pair_cap)
+        for a, b in pairs:
+            for own, twin in ((sk.chains[a], sk.chains[b]), (sk.chains[b], sk.chains[a])):
+                if seen[list(own)].all() or not seen[list(twin)].all() or len(own) != len(twin):
+                    continue
+                if not changed:
+                    bl, bs, changed = bl.copy(), bs.copy(), True
+                for j, k in zip(own, twin, strict=True):
+                    q = int(self.topo.parents[k])
+                    anchor = prob.cpos[0, 0] if q == 0 else markers[midx[q]]
+                    length = float(np.linalg.norm(markers[midx[k]] - anchor))
+                    bl[j] = length
+                    bs[j] = (p.symmetry_rel * length + p.symmetry_mm) / root
+        if not changed:
+            return prob
+        informed = Problem(prob.cidx, prob.cpos, prob.csig, prob.unary, bl, bs, prob.pair_len,
+                           prob.pair_sig, prob.axis, prob.bone_dir, prob.dir_weight,
+                           prob.dangle)  # fmt: skip
+        # The twin decides only between labelings the anthropometric prior cannot tell apart:
+        # the twin-informed optimum must cost, under the prior, within the re-identification
+        # margin of the prior's own optimum (a twin limb labeled wrong must not drag its twin).
+        t_slots, _ = solve_exclusive(self.topo, informed, p.chirality_cost, p.pair_cap)
+        tp = self.topo
+        under_prior = slots_cost(
+            tp.parents, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right, t_slots, prob.cidx,
+            prob.cpos, prob.csig, prob.unary, prob.bone_len, prob.bone_sig, prob.bone_dir,
+            prob.dir_weight, prob.pair_len, prob.pair_sig, prob.axis, p.chirality_cost,
+            prob.dangle, p.pair_cap,
+        )  # fmt: skip
+        return informed if under_prior <= cost + p.reid_margin else prob
 
     def _free_problem_in(
         self,

@@ -286,3 +286,17 @@ def test_a_limb_end_seen_without_its_joint_at_the_start_goes_by_the_twin_limb() 
     robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.99
     assert robust.longest_wrong <= 3
+
+
+@pytest.mark.parametrize(("scenario", "hidden"), [("wave", "r_wrist"), ("reach", "l_elbow")])
+def test_a_limb_with_a_joint_hidden_at_the_start_takes_the_twin_limbs_lengths(
+    scenario: str, hidden: str
+) -> None:
+    """A wrist (elbow) hidden for the first second: the markers below it fit the anthropometric
+    ranges shifted by one joint as well (hand and tip swapped, or wrist-hand-tip labeled
+    hand-tip-nothing); the twin arm, seen whole, says which (before: 90.7 / 94.7 %)."""
+    items, rate = _synth(scenario, 4.0)
+    items = _hide(items, {hidden}, range(int(1.0 * rate)))
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.99
+    assert robust.longest_wrong <= 3
