@@ -196,6 +196,8 @@ class RobustTracker:
         if ids.shape[0] != markers.shape[0]:
             ids = np.arange(markers.shape[0], dtype=np.int64)
         markers, valid = clean_markers(markers)
+        if not valid.any() and any(x.committed for x in self._subjects.values()):
+            return self._held(frame)
         prev_t = self._t_prev
         t = self._clock(frame)
         # A lost or late frame (or a pause of the source) widens the prediction step: every
@@ -589,8 +591,6 @@ class RobustTracker:
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         if any_occluded and subj.coexist:
-            if ids.shape[0] == 0:  # as the former numpy indexing here: the frame is dropped
-                raise IndexError("a frame without markers: dropped")
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids,
                               np.fromiter(subj.coexist.keys(), np.int64, len(subj.coexist)),
                               np.fromiter(subj.coexist.values(), np.int64,
@@ -754,11 +754,6 @@ class RobustTracker:
         # Motion update, keep-bones, length learning (only from joints the state-free solve
         # labels the same way: a swap that tracking keeps, ankle/foot, must not teach the bones
         # its own lengths), track age and confidence: one compiled pass.
-        if markers.shape[0] == 0:
-            # A frame without markers (a truncated datagram) is no observation: it is dropped
-            # (update() reports it) instead of ageing every track by a frame "all occluded",
-            # as the former numpy indexing here did (the label-recovery tests rely on it).
-            raise IndexError("a frame without markers: dropped")
         m, tp, bn, pr, sk = subj.motion, self.topo, subj.bones, subj.pairs, subj.skips
         alpha = p.learn_alpha(self.rate)
         pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
@@ -1069,6 +1064,35 @@ class RobustTracker:
         subj.lost_id = np.full(seen.shape[0], -1, np.int64)
         subj.committed = True
         subj.last_seen_any = t
+
+    def _held(self, frame: FrameInput) -> TrackResult:
+        """A frame without a usable marker (all occluded, or a datagram cut before its
+        markers) is no observation: nothing learns from it or ages by it (the next frame's
+        step covers the gap, as for a lost frame), and every committed subject is reported
+        where it was, its joints ``predicted``."""
+        nj = self.topo.n_joints
+        results = []
+        for subj in self._subjects.values():
+            if not subj.committed:
+                continue
+            status = np.full(nj, int(JointStatus.PREDICTED))
+            results.append(
+                SubjectResult(
+                    body_id=subj.body_id,
+                    state=SubjectState.TRACKING,
+                    confidence=0.0,
+                    positions=subj.motion.pos.copy(),
+                    marker_index=np.full(nj, -1, np.int64),
+                    status=status,
+                    joint_confidence=np.zeros(nj),
+                )
+            )
+        return TrackResult(
+            frame=int(frame.frame),
+            subjects=results,
+            unlabeled=np.zeros(0, np.int64),
+            info={"held": "no usable marker"},
+        )
 
     def _absent_result(self, subj: _Subject, t: float) -> SubjectResult:
         nj = self.topo.n_joints

@@ -324,3 +324,34 @@ def test_compiled_wait_if_ambiguous_equals_the_numpy_pass(
         assert "error" not in res.info, res.info  # update() catches a failed comparison
     assert calls > 0
     assert changed > 0
+
+
+def test_a_frame_without_markers_holds_the_subject_as_predicted() -> None:
+    """Every marker occluded for a few frames (or datagrams cut before their markers): the
+    subject stays, its joints reported predicted where they were, and labels are right again on
+    the first frame with markers. (Before, such a frame raised inside update(): no subject.)"""
+    from dataclasses import replace
+
+    items, rate = source_items("synth:walk", seconds=3.0, seed=1)
+    tracker = RobustTracker(S19, rate_hz=rate)
+    empty = range(int(1.5 * rate), int(1.5 * rate) + 5)
+    acc = []
+    for f, it in enumerate(items):
+        inputs = it.inputs
+        if f in empty:
+            inputs = replace(inputs, markers=inputs.markers[:0], marker_ids=inputs.marker_ids[:0])
+        res = tracker.update(inputs)
+        assert "error" not in res.info, res.info
+        if f in empty:
+            (subj,) = res.subjects
+            assert subj.state == SubjectState.TRACKING
+            assert np.all(subj.status[1:] == 1)
+            assert np.all(subj.marker_index == -1)
+            assert np.all(np.isfinite(subj.positions))
+            continue
+        ids = inputs.marker_ids
+        given = {int(ids[m]): S19.joints[j] for s in res.subjects
+                 for j, m in enumerate(s.marker_index.tolist()) if m >= 0}  # fmt: skip
+        truth = it.truth.labels
+        acc.append(sum(given.get(m) == j for m, j in truth.items()) / max(len(truth), 1))
+    assert min(acc[int(1.5 * rate) :]) == 1.0  # right from the first frame after the gap
