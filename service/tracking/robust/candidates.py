@@ -19,7 +19,6 @@ from numpy.typing import NDArray
 from service.tracking.robust.bones import length_sigma
 from service.tracking.robust.chains import pair_cost
 from service.tracking.robust.prediction import keep_bones, predict_joints
-from service.tracking.robust.topology import Topology
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -153,82 +152,6 @@ def select_among(
 
 
 @numba.njit(cache=True)
-def reserve_continued(
-    cidx: IntArray, unary: FloatArray, marker_ids: IntArray, last_ids: IntArray, limit: float
-) -> None:
-    """A marker continuing exactly one joint's DTrack id with unary <= ``limit`` is that joint's:
-    every other joint's slot holding it becomes +inf (in place). cidx/unary (J, K1)."""
-    nj, k1 = cidx.shape
-    n = marker_ids.shape[0]
-    owner = np.full(n, -1, np.int64)
-    for j in range(nj):
-        if last_ids[j] < 0:
-            continue
-        for a in range(1, k1):
-            i = cidx[j, a]
-            if i >= 0 and marker_ids[i] == last_ids[j] and unary[j, a] <= limit:
-                if owner[i] == -1:
-                    owner[i] = j
-                elif owner[i] != j:
-                    owner[i] = -2
-    for j in range(nj):
-        for a in range(1, k1):
-            i = cidx[j, a]
-            if i >= 0 and owner[i] >= 0 and owner[i] != j:
-                unary[j, a] = np.inf
-
-
-def forbid_unreachable(
-    cidx: IntArray,
-    unary: FloatArray,
-    markers: FloatArray,
-    pred: FloatArray,
-    recent: BoolArray,
-    topo: Topology,
-    bone_len: FloatArray,
-    bone_sig: FloatArray,
-) -> None:
-    """Forbid candidates no stretch of the limb can reach (triangle inequality, in place).
-
-    A joint is at most the sum of the bone lengths (+ their tolerances) away from its nearest
-    ancestor seen last frame (the head at worst); an occluded foot's gate may have grown to
-    the whole body, but it cannot take a shoulder marker.
-    """
-    _forbid_unreachable(cidx, unary, markers, pred, recent, topo.parents, bone_len, bone_sig)
-
-
-@numba.njit(cache=True)
-def _forbid_unreachable(
-    cidx: IntArray,
-    unary: FloatArray,
-    markers: FloatArray,
-    pred: FloatArray,
-    recent: BoolArray,
-    parents: IntArray,
-    bone_len: FloatArray,
-    bone_sig: FloatArray,
-) -> None:
-    for j in range(1, cidx.shape[0]):
-        if recent[j]:
-            continue
-        k = j
-        span = 0.0
-        while k != 0 and not (recent[k] and k != j):
-            span += bone_len[k] + 3.0 * bone_sig[k]
-            k = parents[k]
-        for a in range(cidx.shape[1]):
-            i = cidx[j, a]
-            if i < 0:
-                continue
-            d2 = 0.0
-            for c in range(3):
-                e = markers[i, c] - pred[k, c]
-                d2 += e * e
-            if np.sqrt(d2) > span:
-                unary[j, a] = np.inf
-
-
-@numba.njit(cache=True)
 def allowed_markers(
     markers: FloatArray,
     marker_ids: IntArray,
@@ -249,9 +172,12 @@ def allowed_markers(
 ) -> BoolArray:
     """(J, n): the markers each joint may take, decided *before* its nearest ones are chosen.
 
-    Not a marker reserved by another joint (it continues that joint's id, unary <= the limit:
-    :func:`reserve_continued`), and for a joint not seen last frame only markers its limb can
-    reach (:func:`forbid_unreachable`). Ruled out after the choice, such markers filled the
+    Not a marker reserved by another joint (it continues exactly that one joint's DTrack id
+    within twice its gate, unary <= ``reserve_limit``), and for a joint not seen last frame only
+    markers its limb can reach: at most the sum of the bone lengths (+ 3 std each) from its
+    nearest ancestor seen last frame, the head at worst (an occluded foot's gate may have grown
+    to the whole body, but it cannot take a shoulder marker). Ruled out after the choice, such
+    markers filled the
     slots of a joint whose prediction had drifted (an arm back after 2 s: its four nearest
     markers were the torso's, and the elbow's own was never a candidate). ``blocked`` (J, n):
     more markers a joint may not take (the tracker's: markers that coexisted with its own).

@@ -167,33 +167,59 @@ def test_no_marker_is_given_to_two_joints(seed: int, n: int) -> None:
     assert len(set(m.tolist())) == m.shape[0]
 
 
-def test_reserve_continued_matches_a_plain_loop() -> None:
-    from service.tracking.robust.candidates import reserve_continued
+def test_allowed_markers_matches_a_plain_loop() -> None:
+    """Reservation by another joint's continued id, the reach of a limb from its nearest
+    ancestor seen last frame, availability and the tracker's own exclusions."""
+    from service.tracking.robust.candidates import allowed_markers
 
+    topo = build_topology(parse_skeleton(SMALL))
+    par = topo.parents
+    nj = topo.n_joints
     rng = np.random.default_rng(5)
-    for _ in range(50):
-        nj, k1, n = 6, 4, 7
-        cidx = np.where(rng.random((nj, k1)) < 0.7, rng.integers(0, n, (nj, k1)), -1)
-        cidx[:, 0] = -1
-        unary = rng.uniform(-2, 3, (nj, k1))
+    for _ in range(60):
+        n = 7
+        markers = rng.normal(0, 300, (n, 3))
         ids = rng.permutation(100)[:n]
+        avail = rng.random(n) < 0.9
+        pred = rng.normal(0, 300, (nj, 3))
+        sigma = rng.uniform(5, 200, nj)
+        gate = rng.uniform(100, 600, nj)
+        grown = rng.uniform(0, 2, nj)
         last = np.where(rng.random(nj) < 0.6, ids[rng.integers(0, n, nj)], -1)
-        want = unary.copy()
+        recent = rng.random(nj) < 0.5
+        recent[0] = True
+        bl = rng.uniform(100, 400, nj)
+        bs = rng.uniform(5, 30, nj)
+        blocked = rng.random((nj, n)) < 0.1
+        cap, bonus, limit = 4.5, 1.5, 0.5
         holders: dict[int, set[int]] = {}
         for j in range(nj):
-            for a in range(1, k1):
-                i = cidx[j, a]
-                if i >= 0 and last[j] >= 0 and ids[i] == last[j] and unary[j, a] <= 0.5:
-                    holders.setdefault(int(i), set()).add(j)
-        for i, js in holders.items():
-            if len(js) == 1:
-                (owner,) = js
-                for j in range(nj):
-                    for a in range(1, k1):
-                        if cidx[j, a] == i and j != owner:
-                            want[j, a] = np.inf
-        got = unary.copy()
-        reserve_continued(cidx, got, ids, last, 0.5)
+            for i in range(n):
+                if last[j] < 0 or ids[i] != last[j] or not avail[i]:
+                    continue
+                d2 = float(np.sum((markers[i] - pred[j]) ** 2))
+                if d2 > (2 * gate[j]) ** 2:
+                    continue
+                if min(0.5 * d2 / sigma[j] ** 2, cap) + grown[j] - bonus <= limit:
+                    holders.setdefault(i, set()).add(j)
+        owner = {i: next(iter(js)) for i, js in holders.items() if len(js) == 1}
+        want = np.zeros((nj, n), np.bool_)
+        for j in range(nj):
+            k, span = j, np.inf
+            if not recent[j]:
+                span = 0.0
+                while k != 0 and not (recent[k] and k != j):
+                    span += bl[k] + 3 * bs[k]
+                    k = par[k]
+            for i in range(n):
+                want[j, i] = (
+                    avail[i]
+                    and owner.get(i, j) == j
+                    and not blocked[j, i]
+                    and float(np.linalg.norm(markers[i] - pred[k])) <= span
+                )
+        got = allowed_markers(markers, ids, avail, pred, sigma, gate, grown, last, recent, par,
+                              bl, bs, cap, bonus, limit, blocked)  # fmt: skip
         np.testing.assert_array_equal(got, want)
 
 
