@@ -228,6 +228,20 @@ def distances(pos: FloatArray, seen: BoolArray, a: IntArray, b: IntArray) -> Flo
     return out
 
 
+@numba.njit(cache=True)
+def skip_lengths(
+    pos: FloatArray, seen: BoolArray, grandparents: IntArray, joints: IntArray, parents: IntArray
+) -> FloatArray:
+    """(J,) mm each joint's distance to its grandparent where both and the parent between them
+    are seen (NaN elsewhere): without the parent nothing checks that the two markers belong to
+    one limb (a mislabeled start taught a wrist-to-fingertip distance of the other arm)."""
+    out = distances(pos, seen, grandparents, joints)
+    for j in range(1, out.shape[0]):
+        if not seen[max(parents[j], 0)]:
+            out[j] = np.nan
+    return out
+
+
 def prior_sigma(ref: FloatArray, params: Params) -> FloatArray:
     """(m,) mm: the pair-cost scale of the wide anthropometric prior (before commit)."""
     lo, hi = params.prior_range

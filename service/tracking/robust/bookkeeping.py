@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from service.tracking.robust.bones import distances, learn_lengths, length_sigma
+from service.tracking.robust.bones import distances, learn_lengths, length_sigma, skip_lengths
 from service.tracking.robust.confidence import joint_confidence
 from service.tracking.robust.prediction import keep_bones, update_motion
 
@@ -125,13 +125,8 @@ def take_labeling(
     learn_lengths(pair_mean, pair_var, pair_count, pair_flex,
                   distances(meas, trusted, pair_a, pair_b), floor_rel, floor_mm, guess_rel,
                   guess_mm, learn_alpha)  # fmt: skip
-    # A grandparent distance only with the parent between them trusted too: without it nothing
-    # checks that the two markers belong to one limb (a mislabeled start taught a
-    # wrist-to-fingertip distance of the other arm).
-    skips = distances(meas, trusted, grandparents, joints)
-    for j in range(1, nj):
-        if not trusted[max(parents[j], 0)]:
-            skips[j] = np.nan
+    # A grandparent distance only with the parent between them trusted too (skip_lengths).
+    skips = skip_lengths(meas, trusted, grandparents, joints, parents)
     learn_lengths(skip_mean, skip_var, skip_count, skip_flex, skips, floor_rel, floor_mm,
                   guess_rel, guess_mm, learn_alpha)  # fmt: skip
     new_streak = np.empty(nj, np.int64)

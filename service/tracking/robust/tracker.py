@@ -30,10 +30,10 @@ from numpy.typing import NDArray
 from service.tracking.robust import init as free
 from service.tracking.robust.bones import (
     LengthModel,
-    distances,
     prior_center,
     prior_sigma,
     reference_lengths,
+    skip_lengths,
 )
 from service.tracking.robust.bookkeeping import take_labeling
 from service.tracking.robust.candidates import (
@@ -259,7 +259,7 @@ class RobustTracker:
                 if t - subj.last_present > p.lost_after_s:
                     self._subjects.pop(body_id)
                     continue
-                results.append(self._absent_result(subj, t))
+                results.append(self._absent_result(subj))
         labeled = np.zeros(markers.shape[0], np.bool_)
         for r in results:
             mark_labeled(labeled, r.marker_index)
@@ -839,13 +839,6 @@ class RobustTracker:
         )  # fmt: skip
         return cost
 
-    def _skip_lengths(self, pos: FloatArray, seen: BoolArray) -> FloatArray:
-        """(J,) mm each joint's distance to its grandparent, where the parent between them is
-        seen too (NaN elsewhere), as :func:`bookkeeping.take_labeling` learns them."""
-        d: FloatArray = distances(pos, seen, self._gp, self._joint_idx)
-        d[~seen[np.maximum(self.topo.parents, 0)]] = np.nan
-        return d
-
     def _ends_by_twins(self, midx: IntArray, markers: FloatArray, head_pos: FloatArray) -> IntArray:
         """At the start, the last marker of a limb whose next joint is unseen: which joint?
 
@@ -1033,7 +1026,7 @@ class RobustTracker:
         subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
-        subj.skips.commit(self._skip_lengths(pos, seen))
+        subj.skips.commit(skip_lengths(pos, seen, self._gp, self._joint_idx, t_.parents))
         subj.pairs.commit(
             np.where(pb, np.linalg.norm(pos[t_.pair_a] - pos[t_.pair_b], axis=1), np.nan)
         )
@@ -1070,37 +1063,28 @@ class RobustTracker:
         markers) is no observation: nothing learns from it or ages by it (the next frame's
         step covers the gap, as for a lost frame), and every committed subject is reported
         where it was, its joints ``predicted``."""
-        nj = self.topo.n_joints
-        results = []
-        for subj in self._subjects.values():
-            if not subj.committed:
-                continue
-            status = np.full(nj, int(JointStatus.PREDICTED))
-            results.append(
-                SubjectResult(
-                    body_id=subj.body_id,
-                    state=SubjectState.TRACKING,
-                    confidence=0.0,
-                    positions=subj.motion.pos.copy(),
-                    marker_index=np.full(nj, -1, np.int64),
-                    status=status,
-                    joint_confidence=np.zeros(nj),
-                )
-            )
         return TrackResult(
             frame=int(frame.frame),
-            subjects=results,
+            subjects=[
+                self._absent_result(subj, SubjectState.TRACKING)
+                for subj in self._subjects.values()
+                if subj.committed
+            ],
             unlabeled=np.zeros(0, np.int64),
             info={"held": "no usable marker"},
         )
 
-    def _absent_result(self, subj: _Subject, t: float) -> SubjectResult:
+    def _absent_result(
+        self, subj: _Subject, state: SubjectState = SubjectState.LOST
+    ) -> SubjectResult:
+        """``subj`` where it was, no marker labeled: its joints predicted (missing before
+        commit)."""
         nj = self.topo.n_joints
         known = subj.committed
         pos = subj.motion.pos.copy() if known else np.full((nj, 3), np.nan)
         return SubjectResult(
             body_id=subj.body_id,
-            state=SubjectState.LOST,
+            state=state,
             confidence=0.0,
             positions=pos,
             marker_index=np.full(nj, -1, np.int64),
