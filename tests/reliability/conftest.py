@@ -35,20 +35,14 @@ async def _running(**overrides: Any) -> AsyncIterator[Service]:
 
 @pytest.fixture(scope="session")
 def _warm_tracker() -> None:
-    """Run the default tracker over a few frames once, so its JIT-compiled parts (numba) are
-    built before a test measures anything: the first frame otherwise takes seconds."""
-    warm_up()
+    """Build the default tracker's JIT-compiled parts (numba) once, before a test measures
+    anything, over every synthetic scenario (``bench.soak.warm_kernel_cache``): a kernel first
+    used mid-test (an occluded joint, a ghost, a second person) compiles for seconds, and the
+    live service falls behind and skims, so exact per-line counts no longer match. A few walk
+    frames built only the common path."""
+    from bench.soak import warm_kernel_cache
 
-
-def warm_up() -> None:
-    from bench.reliability_kit import synth_items
-    from service.messages import frame_to_input
-    from service.tracking.factory import default_kind, make_tracker
-    from service.tracking.skeleton import load_skeleton
-
-    tracker = make_tracker(default_kind(), load_skeleton("paper-19"))
-    for item in synth_items("walk", rate=60.0, seed=0, count=20):
-        tracker.update(frame_to_input(item.frame))
+    warm_kernel_cache()
 
 
 @pytest.fixture
