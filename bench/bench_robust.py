@@ -200,6 +200,30 @@ def _occlusion_mask(joints: list[str], n: int, rate: float, rng: np.random.Gener
     return hidden
 
 
+COPY_MM = 1.0  # a "marker" this close to another is a copy of it, not a second marker
+
+
+def _distinct_spares(it: Item) -> list[int]:
+    """The frame's spare markers, without copies of another marker.
+
+    HDM05's three unlabeled trajectories are exact copies of LFWT, CLAV and LFHD (0.0 mm in
+    every frame). Two markers cannot occupy one point, and of a marker and its copy neither is
+    the "real" one: a copy of the left pelvis marker as a ghost makes that joint's label a coin
+    toss for any labeler, so copies are not ghost material.
+    """
+    ids = it.inputs.marker_ids
+    spare = np.isin(ids, np.asarray(it.truth.ghosts, np.int64))
+    if not spare.any():
+        return []
+    x = it.inputs.markers
+    d = np.linalg.norm(x[spare][:, None, :] - x[None, :, :], axis=2)
+    d[np.arange(d.shape[0]), np.flatnonzero(spare)] = np.inf  # not its own copy
+    # Of two copies of one spare (CLAV and *1) the first stays.
+    first = np.flatnonzero(spare)[:, None] > np.arange(ids.shape[0])[None, :]
+    copy = ((d < COPY_MM) & (~spare[None, :] | first)).any(axis=1)
+    return [int(m) for m in ids[spare][~copy]]
+
+
 def _ghost_schedule(
     items: list[Item], rate: float, rng: np.random.Generator
 ) -> list[dict[int, int]]:
@@ -211,7 +235,7 @@ def _ghost_schedule(
     for f, it in enumerate(items):
         if f % max(1, int(0.3 * rate)) == 0:
             target = int(rng.integers(0, 4))
-        spare = [m for m in it.inputs.marker_ids.tolist() if m in set(it.truth.ghosts)]
+        spare = _distinct_spares(it)
         active = [(s, g, left - 1) for s, g, left in active if left > 1 and s in spare]
         while len(active) < target and spare:
             s = int(rng.choice(spare))

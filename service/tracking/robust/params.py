@@ -36,6 +36,12 @@ class Params:
     damping_s: float = 0.1  # velocity of an occluded joint decays with this time constant
     kmax_track: int = 4  # candidate markers per joint while tracking
     kmax_free: int = 7  # ... in the state-free solve
+    # The start has no track to narrow the markers, and its mean pose (arms down) ranks an arm
+    # held out last: more candidates per joint, and duplicates branched deeper (HDM05 starts
+    # near a T-pose; with three spare markers by the chest, the wrist's own marker was not
+    # among the seven best-ranked and the start took the chest's for the arm).
+    kmax_start: int = 10
+    start_depth: int = 10  # duplicate branching of the upright start solve (tracking: 3)
     bone_floor_rel: float = 0.07  # tolerance floor: 7 % of the length ...
     bone_floor_mm: float = 10.0  # ... + 10 mm (skin markers stretch)
     prior_range: tuple[float, float] = (0.65, 1.5)  # anthropometric length range (x reference)

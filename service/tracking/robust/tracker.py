@@ -231,9 +231,11 @@ class RobustTracker:
             problems.append(prob)
             active.append((subj, pos, rot, pred, sig))
         # Exact duplicate resolution while tracking and for a start along the trunk (lying:
-        # the greedy one gives a leg's markers to the other leg there); greedy for an upright
-        # start, as for the re-identification solve.
-        depth = [MAX_BRANCH_DEPTH if a[0].committed or a[0].lying else 0 for a in active]
+        # the greedy one gives a leg's markers to the other leg there); an upright start has
+        # more candidates per joint and branches deeper (``Params.start_depth``).
+        depth = [
+            MAX_BRANCH_DEPTH if a[0].committed or a[0].lying else p.start_depth for a in active
+        ]
         slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap, depth)
         owned = np.full(markers.shape[0], -1, np.int64)
         labels = [
@@ -489,7 +491,7 @@ class RobustTracker:
         pairs = self._mirror_chains
         if not pairs:
             return prob
-        slots, cost = solve_exclusive(self.topo, prob, p.chirality_cost, p.pair_cap)
+        slots, cost = solve_exclusive(self.topo, prob, p.chirality_cost, p.pair_cap, p.start_depth)
         midx = assigned_markers(prob, slots)
         seen = midx >= 0
         seen[0] = True
@@ -516,7 +518,9 @@ class RobustTracker:
         # The twin decides only between labelings the anthropometric prior cannot tell apart:
         # the twin-informed optimum must cost, under the prior, within the re-identification
         # margin of the prior's own optimum (a twin limb labeled wrong must not drag its twin).
-        t_slots, _ = solve_exclusive(self.topo, informed, p.chirality_cost, p.pair_cap)
+        t_slots, _ = solve_exclusive(
+            self.topo, informed, p.chirality_cost, p.pair_cap, p.start_depth
+        )
         tp = self.topo
         under_prior = slots_cost(
             tp.parents, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right, t_slots, prob.cidx,
@@ -550,7 +554,8 @@ class RobustTracker:
             hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
         cidx, cpos, csig, unary = free.free_candidates(
             markers, available, head_pos, self.topo.parents, prior, self._prior_sig, frame,
-            np.maximum(lo, 0.0), hi, p.miss_cost, free.PRIOR_CAP, p.kmax_free,
+            np.maximum(lo, 0.0), hi, p.miss_cost, free.PRIOR_CAP,
+            p.kmax_free if subj.committed else p.kmax_start,
         )  # fmt: skip
         csig[0, 0] = p.noise_mm
         return Problem(cidx, cpos, csig, unary, bl, bs, pl, ps, self._axis(head_rot), bone_dir,

@@ -300,3 +300,30 @@ def test_a_limb_with_a_joint_hidden_at_the_start_takes_the_twin_limbs_lengths(
     robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.99
     assert robust.longest_wrong <= 3
+
+
+@pytest.mark.slow
+def test_an_arm_held_out_at_the_start_with_spares_by_the_chest_is_labeled(
+    shared_data: Path,
+) -> None:
+    """HDM05 (near a T-pose at the start), ghosts seed 2: three spare markers by the chest and
+    the right elbow at the first frame. Ranked by the arms-down mean pose, the seven best start
+    candidates of the left wrist were torso markers and spares, not its own: the start took
+    the chest's markers for the left arm and the arm stayed wrong for the whole capture
+    (81.2 %, never fully correct). With ten candidates and deeper branching at the start it is
+    right at once."""
+    base, rate = _capture(shared_data, "hdm05_bd_05-01_01", 8.0)
+    items = apply_condition(base, "ghosts", rate, seed=2)
+    robust = run("robust", S17, items, rate)
+    assert robust.first_correct_s <= 0.5
+    assert robust.correct >= 0.995
+
+
+def test_a_seated_start_that_stands_up_is_labeled() -> None:
+    """``stand-up`` seed 3 starts seated, the knees at hip height: with the greedy duplicate
+    resolution of the start the left pelvis and knee swapped markers until a
+    re-initialization 0.67 s later (98.9 %; 88.7 % in the bench). The start now branches on
+    duplicates ``Params.start_depth`` deep."""
+    items, rate = _synth("stand-up", 8.0, seed=3)
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.995
