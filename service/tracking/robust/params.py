@@ -22,6 +22,11 @@ class Params:
     unary_cap: float = 4.5  # prediction term saturates at 3 sigma: bones may overrule it
     pair_cap: float = 4.5  # a broken bone costs at most this much
     miss_cost: float = 6.0  # "not seen" costs more than one saturated term, less than two
+    # ... at the start one saturated term: a joint labeled wrong there teaches the bones its
+    # wrong length and stays wrong, one left out is acquired by tracking a few frames later
+    # (PiG motion: both hands hidden at the start, and the arm shifted down a joint to give the
+    # "hand" the pelvis marker rather than leave two joints unseen).
+    start_miss_cost: float = 4.5
     dangle_cost: float = 1.5  # a bone with one end unseen: a floating ghost pays it twice
     growth_cap: float = 4.5  # log(sigma / sigma_tracked) of an occluded joint, at most 3 sigma
     id_bonus: float = 1.5  # same DTrack id as last frame: outweighs a broken bone, not two

@@ -554,7 +554,8 @@ class RobustTracker:
             hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
         cidx, cpos, csig, unary = free.free_candidates(
             markers, available, head_pos, self.topo.parents, prior, self._prior_sig, frame,
-            np.maximum(lo, 0.0), hi, p.miss_cost, free.PRIOR_CAP,
+            np.maximum(lo, 0.0), hi, p.miss_cost if subj.committed else p.start_miss_cost,
+            free.PRIOR_CAP,
             p.kmax_free if subj.committed else p.kmax_start,
         )  # fmt: skip
         csig[0, 0] = p.noise_mm

@@ -327,3 +327,16 @@ def test_a_seated_start_that_stands_up_is_labeled() -> None:
     items, rate = _synth("stand-up", 8.0, seed=3)
     robust = run("robust", S19, items, rate)
     assert robust.correct >= 0.995
+
+
+@pytest.mark.slow
+def test_a_start_with_both_hands_hidden_does_not_shift_an_arm(shared_data: Path) -> None:
+    """PiG motion, occlusion + ghosts seed 3: both hands are hidden at the start. With "not
+    seen" costing two saturated terms there, the exact start solve shifted the left arm down
+    a joint (a spare as elbow, the elbow's marker as wrist, the pelvis marker as hand, the
+    wrist's as pelvis) to leave no hand unseen, and the wrong lengths it taught kept it
+    (65.8 %). At the start "not seen" costs one saturated term."""
+    base, rate = _capture(shared_data, "btk_pig_motion_flatfoot_full", 8.0)
+    items = apply_condition(base, "both", rate, seed=3)
+    robust = run("robust", S17, items, rate)
+    assert robust.correct >= 0.97
