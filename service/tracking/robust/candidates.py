@@ -544,10 +544,12 @@ def coexisted_markers(
     born: FloatArray,
     ids: IntArray,
     lost_id: IntArray,
+    prev_id: IntArray,
 ) -> BoolArray:
     """(J, n) :meth:`RobustTracker._coexisted`: for each joint measured before but not in the
     last frame processed (with the state-free solve agreeing), the markers in view since
-    before its last measurement under an id other than its own last one."""
+    before its last measurement under an id other than its own last one and the one it held
+    before that (``prev_id``)."""
     nj = seen_t.shape[0]
     n = ids.shape[0]
     out = np.zeros((nj, n), np.bool_)
@@ -555,7 +557,7 @@ def coexisted_markers(
         if not (np.isfinite(seen_t[j]) and seen_t[j] < t_prev - 1e-9 and agreed[j]):
             continue
         for i in range(n):
-            out[j, i] = born[i] < seen_t[j] - 1e-9 and ids[i] != lost_id[j]
+            out[j, i] = born[i] < seen_t[j] - 1e-9 and ids[i] != lost_id[j] and ids[i] != prev_id[j]
     return out
 
 

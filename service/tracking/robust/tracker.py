@@ -108,11 +108,20 @@ class _Subject:
     # joint's last measurement
     agreed: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) ... and
     # whether the state-free solve labeled it the same then
+    prev_id: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) the id
+    # the joint held before ``lost_id``
     agree: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) this frame's
     # labeling is the state-free solve's too
     last_present: float = -math.inf
     anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
     last_seen_any: float = -math.inf
+
+
+def _takes_coexisting(hyb: IntArray, midx: IntArray, coexisted: BoolArray) -> bool:
+    """Does ``hyb`` give some joint a new marker that ``coexisted`` (J, n) rules out for it?"""
+    moved = (hyb >= 0) & (hyb != midx)
+    js = np.flatnonzero(moved)
+    return bool(coexisted[js, hyb[js]].any())
 
 
 class RobustTracker:
@@ -412,6 +421,7 @@ class RobustTracker:
             streak=np.zeros(nj, np.int64),
             lost_id=np.full(nj, -1, np.int64),
             agreed=np.zeros(nj, np.bool_),
+            prev_id=np.full(nj, -1, np.int64),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -612,10 +622,12 @@ class RobustTracker:
         own marker when it was last measured (and that measurement agreed with the state-free
         solve): DTrack keeps a marker's id while it tracks it and gives one that comes back a
         new id, so a marker visible under one id since before then is not the joint's. (CMU
-        85_02: the hand, hidden for 1.7 s, took the shoulder's marker in a handspring.)"""
+        85_02: the hand, hidden for 1.7 s, took the shoulder's marker in a handspring.) Except
+        the one the joint held before its last (CMU 85_02: a shoulder that held a spare for
+        0.2 s could not take its own marker back for 0.9 s once the spare went)."""
         m = subj.motion
         out: BoolArray = coexisted_markers(m.seen_t, m.t, subj.agreed, self._born_now, ids,
-                                           subj.lost_id)  # fmt: skip
+                                           subj.lost_id, subj.prev_id)  # fmt: skip
         if subj.rivals:  # nor one that lost the start to it on a prior that could not tell
             nj = m.seen_t.shape[0]
             riv = np.array([subj.rivals.get(i, 0) for i in ids.tolist()], np.int64)
@@ -731,8 +743,17 @@ class RobustTracker:
         counts: dict[tuple[int, ...], int] = {}
         hybs = relabelings(midx, fidx)
         adopt = midx.copy() if hybs else midx
+        coexisted: BoolArray | None = None
         for hyb in hybs:
             if self.params.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0):
+                continue
+            # Nor may a move give an occluded joint a marker that was in view beside its own
+            # (the tracking candidates' rule, :meth:`_coexisted`): CMU 85_02's handspring moved
+            # the right shoulder's marker, under one id for seconds, to a knee hidden a frame
+            # before, the shoulder's stretched torso pairs costing more than "not seen".
+            if coexisted is None:
+                coexisted = self._coexisted(subj, ids, t)
+            if _takes_coexisting(hyb, midx, coexisted):
                 continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
@@ -778,7 +799,10 @@ class RobustTracker:
         m.pos = pos
         measured = midx >= 0
         measured[0] = False
-        subj.lost_id = np.where(measured, ids[np.maximum(midx, 0)], subj.lost_id)
+        held = np.where(measured, ids[np.maximum(midx, 0)], -1)
+        switch = measured & (held != subj.lost_id) & (subj.lost_id >= 0)
+        subj.prev_id = np.where(switch, subj.lost_id, subj.prev_id)
+        subj.lost_id = np.where(measured, held, subj.lost_id)
         subj.agreed = np.where(measured, subj.agree, subj.agreed)
         m.t = t
         sk._sigma = None
@@ -1061,6 +1085,7 @@ class RobustTracker:
         subj.agree = seen.copy()  # the start labeling is the state-free solve's
         subj.agreed = seen.copy()
         subj.lost_id = np.full(seen.shape[0], -1, np.int64)
+        subj.prev_id = np.full(seen.shape[0], -1, np.int64)
         subj.committed = True
         subj.last_seen_any = t
 

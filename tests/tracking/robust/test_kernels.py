@@ -664,12 +664,17 @@ def test_born_times_and_coexisted_markers_match_the_dict_and_numpy_code(seed: in
         t_prev = t - 0.01
         agreed = rng.random(nj) < 0.8
         lost_id = rng.integers(-1, 15, nj).astype(np.int64)
+        prev_id = rng.integers(-1, 15, nj).astype(np.int64)
         want = np.zeros((nj, n), np.bool_)
         unseen = np.isfinite(seen_t) & (seen_t < t_prev - 1e-9) & agreed
         unseen[0] = False
         js = np.flatnonzero(unseen)
-        want[js] = (now[None, :] < seen_t[js, None] - 1e-9) & (ids[None, :] != lost_id[js, None])
-        got = coexisted_markers(seen_t, t_prev, agreed, now, ids, lost_id)
+        want[js] = (
+            (now[None, :] < seen_t[js, None] - 1e-9)
+            & (ids[None, :] != lost_id[js, None])
+            & (ids[None, :] != prev_id[js, None])
+        )
+        got = coexisted_markers(seen_t, t_prev, agreed, now, ids, lost_id, prev_id)
         np.testing.assert_array_equal(got, want)
 
 

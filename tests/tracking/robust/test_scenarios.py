@@ -340,3 +340,30 @@ def test_a_start_with_both_hands_hidden_does_not_shift_an_arm(shared_data: Path)
     items = apply_condition(base, "both", rate, seed=3)
     robust = run("robust", S17, items, rate)
     assert robust.correct >= 0.97
+
+
+@pytest.mark.slow
+def test_re_identification_does_not_give_a_hidden_joint_a_marker_seen_beside_its_own(
+    shared_data: Path,
+) -> None:
+    """CMU 85_02, occlusion seed 1: in the handspring the re-identification moved a shoulder's
+    marker, under one id for seconds, to a knee hidden a frame before (the shoulder's
+    stretched torso pairs cost more than "not seen"); 97.1 % before moves obeyed the tracking
+    candidates' rule for markers in view beside a joint's own."""
+    base, rate = _capture(shared_data, "cmu_85_02", 6.8)
+    items = apply_condition(base, "occlusion", rate, seed=1)
+    robust = run("robust", S17, items, rate)
+    assert robust.correct >= 0.98
+
+
+@pytest.mark.slow
+def test_a_joint_that_held_a_spare_takes_its_own_marker_back(shared_data: Path) -> None:
+    """CMU 85_02 at 60 Hz, occlusion + ghosts seed 2: the left shoulder held a spare for 0.2 s
+    while its own marker sat unlabeled beside it; when the spare went, that marker had been in
+    view since before the shoulder's last measurement, and both the candidates and the
+    re-identification barred it (90.4 %). The marker a joint held before its last is not
+    barred."""
+    base, rate = source_items(str(shared_data / "cmu_85_02.c3d"), rate=60.0, seconds=6.8)
+    items = apply_condition(base, "both", rate, seed=2)
+    robust = run("robust", S17, items, rate)
+    assert robust.correct >= 0.95
