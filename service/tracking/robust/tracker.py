@@ -316,6 +316,15 @@ class RobustTracker:
                 bits = [
                     b & ~subj.rivals.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)
                 ]
+            # Nor the marker a joint held before its present one: a joint that took a spare
+            # beside its own marker must not bar its own (CMU 85_02: a pelvis marker unlabeled
+            # for 2 s after its joint held a spare for 0.1 s).
+            own = {int(m): 0 for m in subj.prev_id.tolist() if m >= 0}
+            for j, m in enumerate(subj.prev_id.tolist()):
+                if m >= 0:
+                    own[m] |= 1 << j
+            if own:
+                bits = [b & ~own.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)]
             old = subj.coexist
             subj.coexist = {
                 m: old.get(m, 0) | b for m, b in zip(ids[idx].tolist(), bits, strict=True)

@@ -367,3 +367,16 @@ def test_a_joint_that_held_a_spare_takes_its_own_marker_back(shared_data: Path) 
     items = apply_condition(base, "both", rate, seed=2)
     robust = run("robust", S17, items, rate)
     assert robust.correct >= 0.95
+
+
+@pytest.mark.slow
+def test_a_joint_that_held_a_spare_is_not_barred_from_its_own_marker_beside_it(
+    shared_data: Path,
+) -> None:
+    """CMU 85_02 at 60 Hz, ghosts seed 3: the right pelvis held a spare for 0.1 s while its
+    own marker sat unlabeled beside it, which marked that marker as a spare of the pelvis:
+    the pelvis stayed unlabeled for 2 s (97.9 %)."""
+    base, rate = source_items(str(shared_data / "cmu_85_02.c3d"), rate=60.0, seconds=6.8)
+    items = apply_condition(base, "ghosts", rate, seed=3)
+    robust = run("robust", S17, items, rate)
+    assert robust.correct >= 0.99
