@@ -79,11 +79,24 @@ def test_new_ids_every_frame_change_nothing_on_clean_motion() -> None:
     assert robust.correct >= 0.995
 
 
-def _capture(shared_data: Path, name: str, seconds: float):
+def _capture(shared_data: Path, name: str, seconds: float, rate: float | None = None):
     path = shared_data / f"{name}.c3d"
     if not path.is_file():
         pytest.skip(f"{path} is absent")
-    return source_items(str(path), seconds=seconds)
+    return source_items(str(path), seconds=seconds, rate=rate)
+
+
+def _robust_on(
+    shared_data: Path,
+    name: str,
+    condition: str,
+    seed: int,
+    seconds: float = 8.0,
+    rate: float | None = None,
+):
+    """The robust tracker's score on a real capture under one bench condition and seed."""
+    base, hz = _capture(shared_data, name, seconds, rate)
+    return run("robust", S17, apply_condition(base, condition, hz, seed=seed), hz)
 
 
 @pytest.mark.slow
@@ -312,9 +325,7 @@ def test_an_arm_held_out_at_the_start_with_spares_by_the_chest_is_labeled(
     the chest's markers for the left arm and the arm stayed wrong for the whole capture
     (81.2 %, never fully correct). With ten candidates and deeper branching at the start it is
     right at once."""
-    base, rate = _capture(shared_data, "hdm05_bd_05-01_01", 8.0)
-    items = apply_condition(base, "ghosts", rate, seed=2)
-    robust = run("robust", S17, items, rate)
+    robust = _robust_on(shared_data, "hdm05_bd_05-01_01", "ghosts", seed=2)
     assert robust.first_correct_s <= 0.5
     assert robust.correct >= 0.995
 
@@ -336,9 +347,7 @@ def test_a_start_with_both_hands_hidden_does_not_shift_an_arm(shared_data: Path)
     a joint (a spare as elbow, the elbow's marker as wrist, the pelvis marker as hand, the
     wrist's as pelvis) to leave no hand unseen, and the wrong lengths it taught kept it
     (65.8 %). At the start "not seen" costs one saturated term."""
-    base, rate = _capture(shared_data, "btk_pig_motion_flatfoot_full", 8.0)
-    items = apply_condition(base, "both", rate, seed=3)
-    robust = run("robust", S17, items, rate)
+    robust = _robust_on(shared_data, "btk_pig_motion_flatfoot_full", "both", seed=3)
     assert robust.correct >= 0.97
 
 
@@ -350,9 +359,7 @@ def test_re_identification_does_not_give_a_hidden_joint_a_marker_seen_beside_its
     marker, under one id for seconds, to a knee hidden a frame before (the shoulder's
     stretched torso pairs cost more than "not seen"); 97.1 % before moves obeyed the tracking
     candidates' rule for markers in view beside a joint's own."""
-    base, rate = _capture(shared_data, "cmu_85_02", 6.8)
-    items = apply_condition(base, "occlusion", rate, seed=1)
-    robust = run("robust", S17, items, rate)
+    robust = _robust_on(shared_data, "cmu_85_02", "occlusion", seed=1, seconds=6.8)
     assert robust.correct >= 0.98
 
 
@@ -363,9 +370,7 @@ def test_a_joint_that_held_a_spare_takes_its_own_marker_back(shared_data: Path) 
     view since before the shoulder's last measurement, and both the candidates and the
     re-identification barred it (90.4 %). The marker a joint held before its last is not
     barred."""
-    base, rate = source_items(str(shared_data / "cmu_85_02.c3d"), rate=60.0, seconds=6.8)
-    items = apply_condition(base, "both", rate, seed=2)
-    robust = run("robust", S17, items, rate)
+    robust = _robust_on(shared_data, "cmu_85_02", "both", seed=2, seconds=6.8, rate=60.0)
     assert robust.correct >= 0.95
 
 
@@ -376,7 +381,5 @@ def test_a_joint_that_held_a_spare_is_not_barred_from_its_own_marker_beside_it(
     """CMU 85_02 at 60 Hz, ghosts seed 3: the right pelvis held a spare for 0.1 s while its
     own marker sat unlabeled beside it, which marked that marker as a spare of the pelvis:
     the pelvis stayed unlabeled for 2 s (97.9 %)."""
-    base, rate = source_items(str(shared_data / "cmu_85_02.c3d"), rate=60.0, seconds=6.8)
-    items = apply_condition(base, "ghosts", rate, seed=3)
-    robust = run("robust", S17, items, rate)
+    robust = _robust_on(shared_data, "cmu_85_02", "ghosts", seed=3, seconds=6.8, rate=60.0)
     assert robust.correct >= 0.99
