@@ -258,7 +258,8 @@ def tracking_candidates(
 
     Joints not seen in the last frame processed (``seen_t < t_prev``) are put back on their
     bone lengths; gates are ``gate_sigmas`` sigma + ``gate_extra`` mm; the unary of a joint whose
-    sigma has grown while unseen adds ``log(sigma / base)`` (at most ``growth_cap``); then the
+    sigma has grown while unseen adds ``log(sigma / max(base, median base))`` (at most
+    ``growth_cap``); then the
     nearest of the markers each joint may take (:func:`allowed_markers`: not reserved by
     another joint's id with unary <= ``reserve_limit``, within the limb's reach), and row 0 =
     the head body (std ``head_sig``).
@@ -269,8 +270,13 @@ def tracking_candidates(
     recent = np.empty(nj, np.bool_)
     gate = np.empty(nj)
     miss = np.full(nj, miss_cost)
+    # Grown against the larger of the joint's own tracked noise and the subject's median: a
+    # slow joint (a foot tracked to 7 mm) would otherwise pay more than a fast one for the same
+    # uncertainty and lose a returning marker to it.
+    common = np.median(base[1:]) if nj > 1 else 0.0
     for j in range(nj):
-        grown[j] = min(np.log(max(sigma[j] / base[j], 1.0)), growth_cap)
+        ref = max(base[j], common)
+        grown[j] = min(np.log(max(sigma[j] / ref, 1.0)), growth_cap)
         recent[j] = seen_t[j] >= t_prev - 1e-9
         gate[j] = gate_sigmas * sigma[j] + gate_extra
     recent[0] = True

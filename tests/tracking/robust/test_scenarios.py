@@ -383,3 +383,13 @@ def test_a_joint_that_held_a_spare_is_not_barred_from_its_own_marker_beside_it(
     the pelvis stayed unlabeled for 2 s (97.9 %)."""
     robust = _robust_on(shared_data, "cmu_85_02", "ghosts", seed=3, seconds=6.8, rate=60.0)
     assert robust.correct >= 0.99
+
+
+@pytest.mark.slow
+def test_occluded_joints_compare_their_uncertainty_on_one_scale(shared_data: Path) -> None:
+    """CMU 85_02 at 60 Hz, occlusion seed 3 (the handspring): the grown-sigma term of a joint
+    was measured against its own tracked noise, so slow joints paid more than fast ones for
+    the same uncertainty; with the subject's median as the floor of that scale the handspring's
+    wrong run is shorter (97.0 % before)."""
+    robust = _robust_on(shared_data, "cmu_85_02", "occlusion", seed=3, seconds=6.8, rate=60.0)
+    assert robust.correct >= 0.985
