@@ -110,6 +110,8 @@ class _Subject:
     # whether the state-free solve labeled it the same then
     prev_id: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) the id
     # the joint held before ``lost_id``
+    agree_n: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) frames the
+    # state-free solve labeled the joint's marker (its present id) the same way
     agree: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))  # (J,) this frame's
     # labeling is the state-free solve's too
     last_present: float = -math.inf
@@ -431,6 +433,7 @@ class RobustTracker:
             lost_id=np.full(nj, -1, np.int64),
             agreed=np.zeros(nj, np.bool_),
             prev_id=np.full(nj, -1, np.int64),
+            agree_n=np.zeros(nj, np.int64),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -773,6 +776,38 @@ class RobustTracker:
                 if counts[key] >= p.commit_frames:
                     adopt[list(key)] = hyb[list(key)]
                     del counts[key]
+        # A joint holding a marker the state-free solve leaves out, while it gives the joint a
+        # marker tracking leaves unlabeled: a spare taken while the joint's own was hidden and
+        # kept by its id after the own came back (CMU 85_12: a heel-side spare as the ankle,
+        # then the foot took the ankle's marker). The same test, on that joint, where the
+        # state-free solve has not confirmed the joint's marker for ``commit_frames`` frames
+        # (a marker it confirmed may yet lose to a spare at a better length: not replaced).
+        for j in range(1, midx.shape[0]):
+            x, y = int(fidx[j]), int(midx[j])
+            if x < 0 or y < 0 or x == y or subj.agree_n[j] >= p.commit_frames:
+                continue
+            if bool((midx == x).any()) or bool((fidx == y).any()):
+                continue
+            if (subj.coexist.get(int(ids[x]), 0) >> j) & 1:
+                continue
+            hyb = midx.copy()
+            hyb[j] = x
+            if coexisted is None:
+                coexisted = self._coexisted(subj, ids, t)
+            if _takes_coexisting(hyb, midx, coexisted):
+                continue
+            if cost_t is None:
+                cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
+            cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
+            if cost_h < cost_t - p.reid_margin:
+                key = (j,)
+                counts[key] = subj.reid_counts.get(key, 0) + 1
+                if counts[key] >= p.commit_frames:
+                    if not hybs:
+                        adopt = midx.copy()
+                        hybs = [hyb]
+                    adopt[j] = x
+                    del counts[key]
         subj.reid_counts = counts
         changed = adopt != midx if hybs else None  # nothing proposed: nothing adopted
         if changed is not None and changed.any():
@@ -809,6 +844,10 @@ class RobustTracker:
         measured = midx >= 0
         measured[0] = False
         held = np.where(measured, ids[np.maximum(midx, 0)], -1)
+        same = measured & (held == subj.lost_id)
+        subj.agree_n = np.where(
+            measured, np.where(same, subj.agree_n, 0) + subj.agree, subj.agree_n
+        ).astype(np.int64)
         switch = measured & (held != subj.lost_id) & (subj.lost_id >= 0)
         subj.prev_id = np.where(switch, subj.lost_id, subj.prev_id)
         subj.lost_id = np.where(measured, held, subj.lost_id)
@@ -1095,6 +1134,7 @@ class RobustTracker:
         subj.agreed = seen.copy()
         subj.lost_id = np.full(seen.shape[0], -1, np.int64)
         subj.prev_id = np.full(seen.shape[0], -1, np.int64)
+        subj.agree_n = np.where(seen, self.params.commit_frames, 0).astype(np.int64)
         subj.committed = True
         subj.last_seen_any = t
 

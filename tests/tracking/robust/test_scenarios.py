@@ -393,3 +393,16 @@ def test_occluded_joints_compare_their_uncertainty_on_one_scale(shared_data: Pat
     wrong run is shorter (97.0 % before)."""
     robust = _robust_on(shared_data, "cmu_85_02", "occlusion", seed=3, seconds=6.8, rate=60.0)
     assert robust.correct >= 0.985
+
+
+@pytest.mark.slow
+def test_a_spare_taken_while_the_joints_own_marker_was_hidden_gives_way_to_it(
+    shared_data: Path,
+) -> None:
+    """CMU 85_12 at 60 Hz, occlusion + ghosts seed 2: the hidden right ankle took a heel-side
+    spare and kept it by its id once its own marker came back (the state-free solve labeled
+    that one the ankle for 8 frames); the foot, hidden next, took the ankle's marker, and the
+    two stayed swapped for 1.3 s (91.5 %). Re-identification replaces a marker the state-free
+    solve has never confirmed by the one it gives the joint."""
+    robust = _robust_on(shared_data, "cmu_85_12", "both", seed=2, rate=60.0)
+    assert robust.correct >= 0.95
