@@ -782,10 +782,10 @@ class RobustTracker:
         # then the foot took the ankle's marker). The same test, on that joint, where the
         # state-free solve has not confirmed the joint's marker for ``commit_frames`` frames
         # (a marker it confirmed may yet lose to a spare at a better length: not replaced).
-        for j in range(1, midx.shape[0]):
+        unconfirmed = (fidx >= 0) & (midx >= 0) & (fidx != midx) & (subj.agree_n < p.commit_frames)
+        unconfirmed[0] = False
+        for j in np.flatnonzero(unconfirmed).tolist():
             x, y = int(fidx[j]), int(midx[j])
-            if x < 0 or y < 0 or x == y or subj.agree_n[j] >= p.commit_frames:
-                continue
             if bool((midx == x).any()) or bool((fidx == y).any()):
                 continue
             if (subj.coexist.get(int(ids[x]), 0) >> j) & 1:
