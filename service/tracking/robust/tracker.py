@@ -753,12 +753,15 @@ class RobustTracker:
         subj.agree = agree
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
-        hybs = relabelings(midx, fidx)
-        adopt = midx.copy() if hybs else midx
+        proposals = [
+            (hyb, tuple(np.flatnonzero(hyb != midx).tolist()))
+            for hyb in relabelings(midx, fidx)
+            if not (p.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0))
+        ]
+        proposals += self._replacements(subj, midx, fidx, ids)
+        adopt = midx.copy() if proposals else midx
         coexisted: BoolArray | None = None
-        for hyb in hybs:
-            if self.params.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0):
-                continue
+        for hyb, key in proposals:
             # Nor may a move give an occluded joint a marker that was in view beside its own
             # (the tracking candidates' rule, :meth:`_coexisted`): CMU 85_02's handspring moved
             # the right shoulder's marker, under one id for seconds, to a knee hidden a frame
@@ -771,45 +774,12 @@ class RobustTracker:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
             cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
             if cost_h < cost_t - p.reid_margin:
-                key = tuple(np.flatnonzero(hyb != midx).tolist())
                 counts[key] = subj.reid_counts.get(key, 0) + 1
                 if counts[key] >= p.commit_frames:
                     adopt[list(key)] = hyb[list(key)]
                     del counts[key]
-        # A joint holding a marker the state-free solve leaves out, while it gives the joint a
-        # marker tracking leaves unlabeled: a spare taken while the joint's own was hidden and
-        # kept by its id after the own came back (CMU 85_12: a heel-side spare as the ankle,
-        # then the foot took the ankle's marker). The same test, on that joint, where the
-        # state-free solve has not confirmed the joint's marker for ``commit_frames`` frames
-        # (a marker it confirmed may yet lose to a spare at a better length: not replaced).
-        unconfirmed = (fidx >= 0) & (midx >= 0) & (fidx != midx) & (subj.agree_n < p.commit_frames)
-        unconfirmed[0] = False
-        for j in np.flatnonzero(unconfirmed).tolist():
-            x, y = int(fidx[j]), int(midx[j])
-            if bool((midx == x).any()) or bool((fidx == y).any()):
-                continue
-            if (subj.coexist.get(int(ids[x]), 0) >> j) & 1:
-                continue
-            hyb = midx.copy()
-            hyb[j] = x
-            if coexisted is None:
-                coexisted = self._coexisted(subj, ids, t)
-            if _takes_coexisting(hyb, midx, coexisted):
-                continue
-            if cost_t is None:
-                cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
-            cost_h = self._labeling_cost(subj, hyb, markers, pred, sig, head_pos, axis)
-            if cost_h < cost_t - p.reid_margin:
-                key = (j,)
-                counts[key] = subj.reid_counts.get(key, 0) + 1
-                if counts[key] >= p.commit_frames:
-                    if not hybs:
-                        adopt = midx.copy()
-                        hybs = [hyb]
-                    adopt[j] = x
-                    del counts[key]
         subj.reid_counts = counts
-        changed = adopt != midx if hybs else None  # nothing proposed: nothing adopted
+        changed = adopt != midx if proposals else None  # nothing proposed: nothing adopted
         if changed is not None and changed.any():
             midx = adopt
             subj.agree = (midx >= 0) & (fidx == midx)
@@ -868,6 +838,34 @@ class RobustTracker:
             joint_confidence=conf,
         )
         return res, reinit
+
+    def _replacements(
+        self, subj: _Subject, midx: IntArray, fidx: IntArray, ids: IntArray
+    ) -> list[tuple[IntArray, tuple[int, ...]]]:
+        """Re-identification proposals that replace one joint's marker.
+
+        A joint holding a marker the state-free solve leaves out, while it gives the joint a
+        marker tracking leaves unlabeled: a spare taken while the joint's own was hidden and
+        kept by its id after the own came back (CMU 85_12: a heel-side spare as the ankle, then
+        the foot took the ankle's marker). Only where the state-free solve has not confirmed
+        the joint's present marker for ``commit_frames`` frames (a marker it confirmed may yet
+        lose to a spare at a better length), and not for a marker remembered as a spare beside
+        the joint.
+        """
+        p = self.params
+        out: list[tuple[IntArray, tuple[int, ...]]] = []
+        unconfirmed = (fidx >= 0) & (midx >= 0) & (fidx != midx) & (subj.agree_n < p.commit_frames)
+        unconfirmed[0] = False
+        for j in np.flatnonzero(unconfirmed).tolist():
+            x, y = int(fidx[j]), int(midx[j])
+            if bool((midx == x).any()) or bool((fidx == y).any()):
+                continue
+            if (subj.coexist.get(int(ids[x]), 0) >> j) & 1:
+                continue
+            hyb = midx.copy()
+            hyb[j] = x
+            out.append((hyb, (j,)))
+        return out
 
     def _reid_labeling(
         self,

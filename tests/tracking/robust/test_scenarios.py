@@ -340,69 +340,58 @@ def test_a_seated_start_that_stands_up_is_labeled() -> None:
     assert robust.correct >= 0.995
 
 
-@pytest.mark.slow
-def test_a_start_with_both_hands_hidden_does_not_shift_an_arm(shared_data: Path) -> None:
-    """PiG motion, occlusion + ghosts seed 3: both hands are hidden at the start. With "not
-    seen" costing two saturated terms there, the exact start solve shifted the left arm down
-    a joint (a spare as elbow, the elbow's marker as wrist, the pelvis marker as hand, the
-    wrist's as pelvis) to leave no hand unseen, and the wrong lengths it taught kept it
-    (65.8 %). At the start "not seen" costs one saturated term."""
-    robust = _robust_on(shared_data, "btk_pig_motion_flatfoot_full", "both", seed=3)
-    assert robust.correct >= 0.97
+# Real-capture failure modes, each fixed by one change and failing on the code before it:
+# id -> (capture, condition, seed, seconds, rate (None: native), least correct share).
+_REAL_CASES = {
+    # Both hands hidden at the start (PiG motion): with "not seen" at two saturated terms the
+    # exact start solve shifted the left arm down a joint (a spare as elbow, the elbow's marker
+    # as wrist, the pelvis marker as hand, the wrist's as pelvis) and the wrong lengths it
+    # taught kept it (65.8 %). At the start "not seen" costs one saturated term.
+    "start-with-both-hands-hidden-does-not-shift-an-arm": (
+        "btk_pig_motion_flatfoot_full", "both", 3, 8.0, None, 0.97),
+    # In CMU 85_02's handspring the re-identification moved a shoulder's marker, under one id
+    # for seconds, to a knee hidden a frame before (the shoulder's stretched torso pairs cost
+    # more than "not seen"): 97.1 % before moves obeyed the candidates' rule.
+    "re-identification-gives-no-hidden-joint-a-marker-seen-beside-its-own": (
+        "cmu_85_02", "occlusion", 1, 6.8, None, 0.98),
+    # The left shoulder held a spare for 0.2 s while its own marker sat unlabeled beside it;
+    # when the spare went, that marker had been in view since before the shoulder's last
+    # measurement, and both the candidates and the re-identification barred it (90.4 %). The
+    # marker a joint held before its last is not barred.
+    "a-joint-that-held-a-spare-takes-its-own-marker-back": (
+        "cmu_85_02", "both", 2, 6.8, 60.0, 0.95),
+    # The right pelvis held a spare for 0.1 s while its own marker sat unlabeled beside it,
+    # which marked that marker as a spare of the pelvis: unlabeled for 2 s (97.9 %).
+    "a-joint-that-held-a-spare-does-not-mark-its-own-as-a-spare": (
+        "cmu_85_02", "ghosts", 3, 6.8, 60.0, 0.99),
+    # The grown-sigma term was measured against each joint's own tracked noise, so slow joints
+    # paid more than fast ones for the same uncertainty; with the subject's median as the
+    # floor of that scale the handspring's wrong run is shorter (97.0 % before).
+    "occluded-joints-compare-their-uncertainty-on-one-scale": (
+        "cmu_85_02", "occlusion", 3, 6.8, 60.0, 0.985),
+    # CMU 85_12: the hidden right ankle took a heel-side spare and kept it by its id once its
+    # own marker came back (the state-free solve labeled that one the ankle for 8 frames); the
+    # foot, hidden next, took the ankle's marker, and the two stayed swapped for 1.3 s
+    # (91.5 %). Re-identification replaces a marker the state-free solve never confirmed.
+    "a-spare-taken-while-the-joints-own-marker-was-hidden-gives-way-to-it": (
+        "cmu_85_12", "both", 2, 8.0, 60.0, 0.95),
+}  # fmt: skip
 
 
 @pytest.mark.slow
-def test_re_identification_does_not_give_a_hidden_joint_a_marker_seen_beside_its_own(
+@pytest.mark.parametrize(
+    ("name", "condition", "seed", "seconds", "rate", "least"),
+    list(_REAL_CASES.values()),
+    ids=list(_REAL_CASES),
+)
+def test_real_capture_failure_mode_is_fixed(
     shared_data: Path,
+    name: str,
+    condition: str,
+    seed: int,
+    seconds: float,
+    rate: float | None,
+    least: float,
 ) -> None:
-    """CMU 85_02, occlusion seed 1: in the handspring the re-identification moved a shoulder's
-    marker, under one id for seconds, to a knee hidden a frame before (the shoulder's
-    stretched torso pairs cost more than "not seen"); 97.1 % before moves obeyed the tracking
-    candidates' rule for markers in view beside a joint's own."""
-    robust = _robust_on(shared_data, "cmu_85_02", "occlusion", seed=1, seconds=6.8)
-    assert robust.correct >= 0.98
-
-
-@pytest.mark.slow
-def test_a_joint_that_held_a_spare_takes_its_own_marker_back(shared_data: Path) -> None:
-    """CMU 85_02 at 60 Hz, occlusion + ghosts seed 2: the left shoulder held a spare for 0.2 s
-    while its own marker sat unlabeled beside it; when the spare went, that marker had been in
-    view since before the shoulder's last measurement, and both the candidates and the
-    re-identification barred it (90.4 %). The marker a joint held before its last is not
-    barred."""
-    robust = _robust_on(shared_data, "cmu_85_02", "both", seed=2, seconds=6.8, rate=60.0)
-    assert robust.correct >= 0.95
-
-
-@pytest.mark.slow
-def test_a_joint_that_held_a_spare_is_not_barred_from_its_own_marker_beside_it(
-    shared_data: Path,
-) -> None:
-    """CMU 85_02 at 60 Hz, ghosts seed 3: the right pelvis held a spare for 0.1 s while its
-    own marker sat unlabeled beside it, which marked that marker as a spare of the pelvis:
-    the pelvis stayed unlabeled for 2 s (97.9 %)."""
-    robust = _robust_on(shared_data, "cmu_85_02", "ghosts", seed=3, seconds=6.8, rate=60.0)
-    assert robust.correct >= 0.99
-
-
-@pytest.mark.slow
-def test_occluded_joints_compare_their_uncertainty_on_one_scale(shared_data: Path) -> None:
-    """CMU 85_02 at 60 Hz, occlusion seed 3 (the handspring): the grown-sigma term of a joint
-    was measured against its own tracked noise, so slow joints paid more than fast ones for
-    the same uncertainty; with the subject's median as the floor of that scale the handspring's
-    wrong run is shorter (97.0 % before)."""
-    robust = _robust_on(shared_data, "cmu_85_02", "occlusion", seed=3, seconds=6.8, rate=60.0)
-    assert robust.correct >= 0.985
-
-
-@pytest.mark.slow
-def test_a_spare_taken_while_the_joints_own_marker_was_hidden_gives_way_to_it(
-    shared_data: Path,
-) -> None:
-    """CMU 85_12 at 60 Hz, occlusion + ghosts seed 2: the hidden right ankle took a heel-side
-    spare and kept it by its id once its own marker came back (the state-free solve labeled
-    that one the ankle for 8 frames); the foot, hidden next, took the ankle's marker, and the
-    two stayed swapped for 1.3 s (91.5 %). Re-identification replaces a marker the state-free
-    solve has never confirmed by the one it gives the joint."""
-    robust = _robust_on(shared_data, "cmu_85_12", "both", seed=2, rate=60.0)
-    assert robust.correct >= 0.95
+    robust = _robust_on(shared_data, name, condition, seed=seed, seconds=seconds, rate=rate)
+    assert robust.correct >= least
