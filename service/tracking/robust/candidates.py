@@ -61,37 +61,6 @@ def smallest_k(keys: FloatArray, k: int, out: IntArray) -> int:
 
 
 @numba.njit(cache=True)
-def select_candidates(
-    markers: FloatArray,
-    marker_ids: IntArray,
-    available: BoolArray,
-    pred: FloatArray,
-    sigma: FloatArray,
-    gate: FloatArray,
-    last_ids: IntArray,
-    miss_cost: FloatArray,
-    extra: FloatArray,
-    unary_cap: float,
-    id_bonus: float,
-    kmax: int,
-) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
-    """Candidates of every joint.
-
-    markers : (n, 3) mm; marker_ids : (n,); available : (n,) bool (False: owned elsewhere)
-    pred : (J, 3) mm predicted positions; sigma : (J,) mm their std; gate : (J,) mm radius
-    last_ids : (J,) DTrack id of each joint's marker last frame (-1: none)
-    miss_cost : (J,) cost of "not seen"; extra : (J,) added to every real candidate
-    Returns cidx (J, K1) marker index or -1, cpos (J, K1, 3) mm, csig (J, K1) mm,
-    unary (J, K1).
-    """
-    allowed = np.empty((pred.shape[0], markers.shape[0]), np.bool_)
-    for j in range(pred.shape[0]):
-        allowed[j, :] = available
-    return select_among(markers, marker_ids, allowed, pred, sigma, gate, last_ids, miss_cost,
-                        extra, unary_cap, id_bonus, kmax)  # fmt: skip
-
-
-@numba.njit(cache=True)
 def select_among(
     markers: FloatArray,
     marker_ids: IntArray,
@@ -106,7 +75,14 @@ def select_among(
     id_bonus: float,
     kmax: int,
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
-    """:func:`select_candidates` with ``allowed`` (J, n): which markers each joint may take."""
+    """Candidates of every joint among the markers ``allowed`` (J, n) for it.
+
+    markers : (n, 3) mm; marker_ids : (n,); pred : (J, 3) mm predicted positions; sigma : (J,)
+    mm their std; gate : (J,) mm radius; last_ids : (J,) DTrack id of each joint's marker last
+    frame (-1: none); miss_cost : (J,) cost of "not seen"; extra : (J,) added to every real
+    candidate. Returns cidx (J, K1) marker index or -1, cpos (J, K1, 3) mm, csig (J, K1) mm,
+    unary (J, K1).
+    """
     n = markers.shape[0]
     nj = pred.shape[0]
     k1 = kmax + 1

@@ -207,7 +207,7 @@ def free_candidates(
 
     markers (n, 3) mm; head (3,) mm; prior (J, 3) mm mean-pose positions; prior_sig (J, 3) mm
     std along the columns of ``frame`` (3, 3) (right, forward, up); lo, hi (J,) mm plausible
-    distance from the parent. Same layout as ``select_candidates``.
+    distance from the parent. Same layout as ``select_among``.
     """
     n = markers.shape[0]
     nj = parents.shape[0]

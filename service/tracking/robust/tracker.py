@@ -308,25 +308,22 @@ class RobustTracker:
             meas = (r.status == int(JointStatus.MEASURED)) & subj.agree
             meas[0] = False
             bits = near_joint_bits(markers, idx, r.positions, meas, subj.bones.mean).tolist()
-            if subj.rivals:
-                # A marker that rivalled the joint's marker at the start lost on a prior that
-                # could not tell the two apart: its sitting by the joint says nothing about
-                # which is the joint's (PiG motion: the start took LPSI for the left pelvis
-                # marker, and LASI, there all along, was barred for the rest of the capture).
-                free_ids = set(ids[idx].tolist())  # a rival labeled or gone is one no more
-                subj.rivals = {m: b for m, b in subj.rivals.items() if m in free_ids}
-                bits = [
-                    b & ~subj.rivals.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)
-                ]
-            # Nor the marker a joint held before its present one: a joint that took a spare
+            # Markers whose sitting by a joint says nothing about which is the joint's:
+            # (1) one that rivalled the joint's marker at the start lost on a prior that could
+            # not tell the two apart (PiG motion: the start took LPSI for the left pelvis
+            # marker, and LASI, there all along, was barred for the rest of the capture);
+            # (2) the marker a joint held before its present one: a joint that took a spare
             # beside its own marker must not bar its own (CMU 85_02: a pelvis marker unlabeled
             # for 2 s after its joint held a spare for 0.1 s).
-            own = {int(m): 0 for m in subj.prev_id.tolist() if m >= 0}
+            if subj.rivals:
+                free_ids = set(ids[idx].tolist())  # a rival labeled or gone is one no more
+                subj.rivals = {m: b for m, b in subj.rivals.items() if m in free_ids}
+            exempt = dict(subj.rivals)
             for j, m in enumerate(subj.prev_id.tolist()):
                 if m >= 0:
-                    own[m] |= 1 << j
-            if own:
-                bits = [b & ~own.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)]
+                    exempt[m] = exempt.get(m, 0) | (1 << j)
+            if exempt:
+                bits = [b & ~exempt.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)]
             old = subj.coexist
             subj.coexist = {
                 m: old.get(m, 0) | b for m, b in zip(ids[idx].tolist(), bits, strict=True)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.tracking.robust.candidates import select_candidates
+from service.tracking.robust.candidates import select_among
 from service.tracking.robust.chains import pair_cost
 from service.tracking.robust.solver import Problem, assigned_markers, solve_exclusive, solve_tree
 from service.tracking.robust.topology import build_topology
@@ -43,6 +43,21 @@ CHIR = 4.5
 DANGLE = 1.5
 
 
+def _rows(markers: np.ndarray, pred: np.ndarray, sig: np.ndarray, k: int):
+    """Candidates of every joint among all markers (no gate, no ids), head row 0 at the origin."""
+    nj, n = pred.shape[0], markers.shape[0]
+    cidx, cpos, csig, unary = select_among(
+        markers, np.arange(n), np.ones((nj, n), np.bool_), pred, sig, np.full(nj, 1e9),
+        np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, k,
+    )  # fmt: skip
+    cidx[0, :] = -1
+    cpos[0, 0] = 0.0
+    csig[0, 0] = 2.0
+    unary[0, :] = np.inf
+    unary[0, 0] = 0.0
+    return cidx, cpos, csig, unary
+
+
 def _problem(rng: np.random.Generator, n_markers: int, k: int):
     skel = parse_skeleton(SMALL)
     topo = build_topology(skel)
@@ -50,15 +65,7 @@ def _problem(rng: np.random.Generator, n_markers: int, k: int):
     markers = rng.normal(0, 300, (n_markers, 3))
     pred = rng.normal(0, 300, (nj, 3))
     sig = rng.uniform(20, 200, nj)
-    cidx, cpos, csig, unary = select_candidates(
-        markers, np.arange(n_markers), np.ones(n_markers, np.bool_), pred, sig,
-        np.full(nj, 1e9), np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, k,
-    )  # fmt: skip
-    cidx[0, :] = -1
-    cpos[0, 0] = 0.0
-    csig[0, 0] = 2.0
-    unary[0, :] = np.inf
-    unary[0, 0] = 0.0
+    cidx, cpos, csig, unary = _rows(markers, pred, sig, k)
     prob = Problem(
         cidx, cpos, csig, unary,
         bone_len=rng.uniform(100, 400, nj), bone_sig=rng.uniform(10, 50, nj),
@@ -119,7 +126,7 @@ def test_tree_dp_is_the_exact_minimum_of_brute_force(seed: int) -> None:
     assert _total(topo, prob, slots) == pytest.approx(cost, rel=1e-9, abs=1e-9)
 
 
-def test_select_candidates_matches_a_plain_loop() -> None:
+def test_select_among_matches_a_plain_loop() -> None:
     rng = np.random.default_rng(3)
     markers = rng.normal(0, 200, (9, 3))
     ids = np.arange(100, 109)
@@ -127,10 +134,10 @@ def test_select_candidates_matches_a_plain_loop() -> None:
     sig = np.array([30.0, 60.0, 90.0, 120.0])
     gate = np.array([150.0, 250.0, 300.0, 400.0])
     last = np.array([-1, 104, -1, 101])
-    cidx, _, _, unary = select_candidates(
+    cidx, _, _, unary = select_among(
         markers,
         ids,
-        np.ones(9, np.bool_),
+        np.ones((4, 9), np.bool_),
         pred,
         sig,
         gate,
@@ -486,15 +493,7 @@ def test_tabulated_exclusive_solve_equals_re_solving_each_branch(seed: int) -> N
     markers = rng.normal(0, 200, (n, 3))
     pred = rng.normal(0, 200, (nj, 3))
     sig = rng.uniform(50, 300, nj)
-    cidx, cpos, csig, unary = select_candidates(
-        markers, np.arange(n), np.ones(n, np.bool_), pred, sig, np.full(nj, 1e9),
-        np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, k,
-    )  # fmt: skip
-    cidx[0, :] = -1
-    cpos[0, 0] = 0.0
-    csig[0, 0] = 2.0
-    unary[0, :] = np.inf
-    unary[0, 0] = 0.0
+    cidx, cpos, csig, unary = _rows(markers, pred, sig, k)
     unary[rng.random(unary.shape) < 0.1] = np.inf  # some forbidden slots
     unary[:, 0] = np.where(np.arange(nj) == 0, 0.0, 6.0)
     dirs = rng.normal(size=(nj, 3))
@@ -619,15 +618,7 @@ def test_pruned_exclusive_search_equals_the_full_search_on_crowded_problems(seed
     n = int(rng.integers(2, 5))
     markers = rng.normal(0, 80, (n, 3))
     pred = markers[rng.integers(0, n, nj)] + rng.normal(0, 30, (nj, 3))
-    cidx, cpos, csig, unary = select_candidates(
-        markers, np.arange(n), np.ones(n, np.bool_), pred, rng.uniform(30, 120, nj),
-        np.full(nj, 1e9), np.full(nj, -1), np.full(nj, 6.0), np.zeros(nj), CAP, 1.5, n,
-    )  # fmt: skip
-    cidx[0, :] = -1
-    cpos[0, 0] = 0.0
-    csig[0, 0] = 2.0
-    unary[0, :] = np.inf
-    unary[0, 0] = 0.0
+    cidx, cpos, csig, unary = _rows(markers, pred, rng.uniform(30, 120, nj), n)
     prob = Problem(
         cidx, cpos, csig, unary, bone_len=rng.uniform(30, 150, nj),
         bone_sig=rng.uniform(5, 30, nj), pair_len=rng.uniform(50, 150, topo.pair_a.shape[0]),
