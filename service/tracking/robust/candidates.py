@@ -234,8 +234,8 @@ def tracking_candidates(
 
     Joints not seen in the last frame processed (``seen_t < t_prev``) are put back on their
     bone lengths; gates are ``gate_sigmas`` sigma + ``gate_extra`` mm; the unary of a joint whose
-    sigma has grown while unseen adds ``log(sigma / max(base, median base))`` (at most
-    ``growth_cap``); then the
+    sigma has grown while unseen adds ``d log(sigma / max(base, median base))`` (at most
+    ``growth_cap``), d = 3 minus its parent and children seen last frame (at least 1); then the
     nearest of the markers each joint may take (:func:`allowed_markers`: not reserved by
     another joint's id with unary <= ``reserve_limit``, within the limb's reach), and row 0 =
     the head body (std ``head_sig``).
@@ -251,11 +251,21 @@ def tracking_candidates(
     # uncertainty and lose a returning marker to it.
     common = np.median(base[1:]) if nj > 1 else 0.0
     for j in range(nj):
-        ref = max(base[j], common)
-        grown[j] = min(np.log(max(sigma[j] / ref, 1.0)), growth_cap)
         recent[j] = seen_t[j] >= t_prev - 1e-9
         gate[j] = gate_sigmas * sigma[j] + gate_extra
     recent[0] = True
+    for j in range(nj):
+        # The normalization of the prediction's density in the dimensions no seen neighbour
+        # fixes: each bone to a joint seen last frame pins one (its length), so a joint with
+        # no seen neighbour pays it in all three (a ghost floating by a hidden arm), one
+        # between a seen parent and child in one.
+        pinned = 1 if j > 0 and recent[parents[j]] else 0
+        for q in range(child_start[j], child_start[j + 1]):
+            if recent[child_list[q]]:
+                pinned += 1
+        dims = 3 - min(pinned, 2)
+        ref = max(base[j], common)
+        grown[j] = min(dims * np.log(max(sigma[j] / ref, 1.0)), growth_cap)
     keep_bones(pred, recent, parents, child_start, child_list, bone_len, keep_iterations)
     allowed = allowed_markers(
         markers, marker_ids, available, pred, sigma, gate, grown, last_ids, recent, parents,

@@ -28,7 +28,9 @@ class Params:
     # "hand" the pelvis marker rather than leave two joints unseen).
     start_miss_cost: float = 4.5
     dangle_cost: float = 1.5  # a bone with one end unseen: a floating ghost pays it twice
-    growth_cap: float = 4.5  # log(sigma / sigma_tracked) of an occluded joint, at most 3 sigma
+    # d log(sigma / sigma_tracked) of an occluded joint (d: the dimensions no seen neighbour's
+    # bone pins, 1-3), at most 3 sigma's worth
+    growth_cap: float = 4.5
     id_bonus: float = 1.5  # same DTrack id as last frame: outweighs a broken bone, not two
     chirality_cost: float = 4.5  # the torso seen mirrored (left right of right)
     direction_weight: float = 1.5  # state-free only: a bone pointing against the mean pose

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -38,6 +39,27 @@ name = "r_elbow"
 parent = "r_shoulder"
 tpose = [0.7, 0.8]
 """
+
+_CHAIN = """
+name = "chain"
+[[joints]]
+name = "head"
+parent = ""
+tpose = [0.5, 1.0]
+[[joints]]
+name = "l_shoulder"
+parent = "head"
+tpose = [0.4, 0.8]
+[[joints]]
+name = "l_elbow"
+parent = "l_shoulder"
+tpose = [0.3, 0.8]
+[[joints]]
+name = "l_wrist"
+parent = "l_elbow"
+tpose = [0.2, 0.8]
+"""
+
 CAP = 4.5
 CHIR = 4.5
 DANGLE = 1.5
@@ -228,6 +250,38 @@ def test_allowed_markers_matches_a_plain_loop() -> None:
         got = allowed_markers(markers, ids, avail, pred, sigma, gate, grown, last, recent, par,
                               bl, bs, cap, bonus, limit, blocked)  # fmt: skip
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize(
+    ("parent_seen", "child_seen", "dims"), [(False, False, 3), (True, False, 2), (True, True, 1)]
+)
+def test_an_occluded_joint_pays_its_growth_in_the_dimensions_no_seen_neighbour_pins(
+    parent_seen: bool, child_seen: bool, dims: int
+) -> None:
+    """The elbow of a head-shoulder-elbow-wrist chain, unseen, with a marker exactly at its
+    prediction: the unary is the grown term alone, dims x log(sigma / tracked noise), one
+    dimension fewer for each of its parent and child seen last frame."""
+    from service.tracking.robust.candidates import tracking_candidates
+
+    topo = build_topology(parse_skeleton(_CHAIN))
+    nj = topo.n_joints
+    bl = np.array([0.0, 200.0, 300.0, 250.0])
+    pred = np.array([[0.0, 0, 0], [0, 0, -200], [0, 0, -500], [0, 0, -750]])
+    base = np.full(nj, 5.0)
+    sigma = base.copy()
+    sigma[2] = 5.0 * math.e  # log(sigma / base) = 1
+    t_prev = 1.0
+    seen_t = np.array([t_prev, t_prev if parent_seen else 0.5, 0.5, t_prev if child_seen else 0.5])
+    sigma[[j for j in (1, 3) if seen_t[j] < t_prev]] = 50.0  # unseen neighbours: grown too
+    markers = pred[2:3].copy()
+    cidx, _, _, unary, _ = tracking_candidates(
+        markers, np.array([7]), np.ones(1, np.bool_), pred.copy(), sigma, base, seen_t, t_prev,
+        np.full(nj, -1), topo.parents, topo.child_start, topo.child_list, bl, np.full(nj, 10.0),
+        4.5, 5.0, 100.0, 6.0, 4.5, 1.5, 4, 0.5, 0, pred[0], 2.0, 2.0,
+        np.zeros((nj, 1), np.bool_),
+    )  # fmt: skip
+    assert cidx[2, 1] == 0
+    assert unary[2, 1] == pytest.approx(dims, abs=1e-9)
 
 
 def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents, damping, alpha):

@@ -375,6 +375,12 @@ _REAL_CASES = {
     # (91.5 %). Re-identification replaces a marker the state-free solve never confirmed.
     "a-spare-taken-while-the-joints-own-marker-was-hidden-gives-way-to-it": (
         "cmu_85_12", "both", 2, 8.0, 60.0, 0.95),
+    # HDM05: knee, ankle and foot hidden, the ankle's marker came back first and the foot took
+    # it: floating, with a smaller grown sigma than the ankle's, it paid less for the same
+    # marker; the two stayed swapped to the end (96.2 %). An occluded joint pays the growth in
+    # every dimension no seen neighbour pins.
+    "a-floating-joint-pays-its-growth-in-three-dimensions": (
+        "hdm05_bd_05-01_01", "occlusion", 2, 8.0, 60.0, 0.99),
 }  # fmt: skip
 
 
@@ -395,3 +401,13 @@ def test_real_capture_failure_mode_is_fixed(
 ) -> None:
     robust = _robust_on(shared_data, name, condition, seed=seed, seconds=seconds, rate=rate)
     assert robust.correct >= least
+
+
+@pytest.mark.slow
+def test_real_capture_spares_by_a_hidden_limb_stay_unlabeled(shared_data: Path) -> None:
+    """CMU 85_12 under occlusion and ghosts: spare markers showing up by a limb whose joints
+    were all hidden were taken by them, a grown sigma costing one log in place of three
+    (21.1 % of the ghosts labeled)."""
+    robust = _robust_on(shared_data, "cmu_85_12", "both", seed=3, rate=60.0)
+    assert robust.ghosts <= 0.15
+    assert robust.correct >= 0.98
