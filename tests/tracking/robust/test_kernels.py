@@ -40,25 +40,6 @@ parent = "r_shoulder"
 tpose = [0.7, 0.8]
 """
 
-_CHAIN = """
-name = "chain"
-[[joints]]
-name = "head"
-parent = ""
-tpose = [0.5, 1.0]
-[[joints]]
-name = "l_shoulder"
-parent = "head"
-tpose = [0.4, 0.8]
-[[joints]]
-name = "l_elbow"
-parent = "l_shoulder"
-tpose = [0.3, 0.8]
-[[joints]]
-name = "l_wrist"
-parent = "l_elbow"
-tpose = [0.2, 0.8]
-"""
 
 CAP = 4.5
 CHIR = 4.5
@@ -253,35 +234,37 @@ def test_allowed_markers_matches_a_plain_loop() -> None:
 
 
 @pytest.mark.parametrize(
-    ("parent_seen", "child_seen", "dims"), [(False, False, 3), (True, False, 2), (True, True, 1)]
+    ("joint", "seen", "dims"),
+    [("l_elbow", (), 3), ("l_elbow", ("l_shoulder",), 2), ("l_shoulder", ("l_elbow",), 1)],
 )
 def test_an_occluded_joint_pays_its_growth_in_the_dimensions_no_seen_neighbour_pins(
-    parent_seen: bool, child_seen: bool, dims: int
+    joint: str, seen: tuple[str, ...], dims: int
 ) -> None:
-    """The elbow of a head-shoulder-elbow-wrist chain, unseen, with a marker exactly at its
-    prediction: the unary is the grown term alone, dims x log(sigma / tracked noise), one
-    dimension fewer for each of its parent and child seen last frame."""
+    """An unseen joint with a marker exactly at its prediction: the unary is the grown term
+    alone, dims x log(sigma / tracked noise), one dimension fewer for each of its parent (the
+    head body is always seen) and children seen last frame."""
     from service.tracking.robust.candidates import tracking_candidates
 
-    topo = build_topology(parse_skeleton(_CHAIN))
+    skel = parse_skeleton(SMALL)
+    topo = build_topology(skel)
     nj = topo.n_joints
-    bl = np.array([0.0, 200.0, 300.0, 250.0])
-    pred = np.array([[0.0, 0, 0], [0, 0, -200], [0, 0, -500], [0, 0, -750]])
-    base = np.full(nj, 5.0)
-    sigma = base.copy()
-    sigma[2] = 5.0 * math.e  # log(sigma / base) = 1
+    pred = np.array([[0.0, 0, 0], [-150, 0, -100], [-150, 0, -400], [150, 0, -100], [150, 0, -400]])
+    par = np.maximum(topo.parents, 0)
+    bl = np.linalg.norm(pred - pred[par], axis=1)  # the prediction on its bones: kept as it is
     t_prev = 1.0
-    seen_t = np.array([t_prev, t_prev if parent_seen else 0.5, 0.5, t_prev if child_seen else 0.5])
-    sigma[[j for j in (1, 3) if seen_t[j] < t_prev]] = 50.0  # unseen neighbours: grown too
-    markers = pred[2:3].copy()
+    j = skel.joints.index(joint)
+    seen_t = np.array([t_prev if k == 0 or skel.joints[k] in seen else 0.5 for k in range(nj)])
+    base = np.full(nj, 5.0)
+    sigma = np.where(seen_t < t_prev, 50.0, base)
+    sigma[j] = 5.0 * math.e  # log(sigma / base) = 1
     cidx, _, _, unary, _ = tracking_candidates(
-        markers, np.array([7]), np.ones(1, np.bool_), pred.copy(), sigma, base, seen_t, t_prev,
-        np.full(nj, -1), topo.parents, topo.child_start, topo.child_list, bl, np.full(nj, 10.0),
-        4.5, 5.0, 100.0, 6.0, 4.5, 1.5, 4, 0.5, 0, pred[0], 2.0, 2.0,
+        pred[j : j + 1].copy(), np.array([7]), np.ones(1, np.bool_), pred.copy(), sigma, base,
+        seen_t, t_prev, np.full(nj, -1), topo.parents, topo.child_start, topo.child_list, bl,
+        np.full(nj, 10.0), 4.5, 5.0, 100.0, 6.0, 4.5, 1.5, 4, 0.5, 0, pred[0], 2.0, 2.0,
         np.zeros((nj, 1), np.bool_),
     )  # fmt: skip
-    assert cidx[2, 1] == 0
-    assert unary[2, 1] == pytest.approx(dims, abs=1e-9)
+    assert cidx[j, 1] == 0
+    assert unary[j, 1] == pytest.approx(dims, abs=1e-9)
 
 
 def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents, damping, alpha):
