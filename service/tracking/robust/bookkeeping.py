@@ -142,3 +142,34 @@ def take_labeling(
         commit_frames, seen_t, t, long_gap_s, coasting,
     )  # fmt: skip
     return pos, new_streak, conf, status, conf_mean, bone_sig, pair_sig, any_seen
+
+
+@numba.njit(cache=True)
+def remember_ids(
+    midx: IntArray,
+    ids: IntArray,
+    agree: BoolArray,
+    lost_id: IntArray,
+    prev_id: IntArray,
+    agree_n: IntArray,
+    agreed: BoolArray,
+) -> None:
+    """The per-joint id memory after a frame's labeling ``midx`` (J,), in place.
+
+    For each measured joint (not the head): ``agree_n`` counts the frames the state-free solve
+    agreed with it under its present id (restarting when the id changes), ``prev_id`` keeps the
+    id it held before a change, ``lost_id`` becomes the present id and ``agreed`` this frame's
+    agreement. Joints not measured keep theirs.
+    """
+    for j in range(1, midx.shape[0]):
+        if midx[j] < 0:
+            continue
+        held = ids[midx[j]]
+        if held == lost_id[j]:
+            agree_n[j] += 1 if agree[j] else 0
+        else:
+            agree_n[j] = 1 if agree[j] else 0
+            if lost_id[j] >= 0:
+                prev_id[j] = lost_id[j]
+        lost_id[j] = held
+        agreed[j] = agree[j]

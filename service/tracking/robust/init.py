@@ -48,6 +48,52 @@ def yaw_frame(head_rot: FloatArray, head_axes: FloatArray) -> FloatArray:
     return np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
 
 
+@numba.njit(cache=True)
+def heading_prior(
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    head_axes: FloatArray,
+    pose: FloatArray,
+    bone_dir: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The re-identification's inputs from the head pose in one compiled call: the yaw frame
+    (:func:`yaw_frame`), the mean pose ``pose`` (J, 3) placed in it at the head, and the mean
+    pose's bone directions ``bone_dir`` (J, 3) turned with the head (``bone_dir @ (R A^T)^T``)."""
+    fwd = np.zeros(3)
+    right = np.zeros(3)
+    for c in range(3):
+        for k in range(3):
+            fwd[c] += head_rot[c, k] * head_axes[1, k]
+            right[c] += head_rot[c, k] * head_axes[0, k]
+    fx, fy = fwd[0], fwd[1]
+    if fx * fx + fy * fy < 0.09:
+        fx, fy = -right[1], right[0]
+    n = (fx * fx + fy * fy) ** 0.5
+    if n > 1e-9:
+        fx, fy = fx / n, fy / n
+    else:
+        fx, fy = 0.0, 1.0
+    yaw = np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
+    nj = pose.shape[0]
+    prior = np.empty((nj, 3))
+    turned = np.empty((nj, 3))
+    ra = np.zeros((3, 3))  # R @ A^T: body axes in room coordinates, one per column
+    for c in range(3):
+        for k in range(3):
+            for q in range(3):
+                ra[c, k] += head_rot[c, q] * head_axes[k, q]
+    for j in range(nj):
+        for c in range(3):
+            v = head_pos[c]
+            w = 0.0
+            for k in range(3):
+                v += pose[j, k] * yaw[c, k]
+                w += bone_dir[j, k] * ra[c, k]
+            prior[j, c] = v
+            turned[j, c] = w
+    return yaw, prior, turned
+
+
 def body_frame(
     head_pos: FloatArray,
     head_rot: FloatArray,

@@ -35,7 +35,7 @@ from service.tracking.robust.bones import (
     reference_lengths,
     skip_lengths,
 )
-from service.tracking.robust.bookkeeping import take_labeling
+from service.tracking.robust.bookkeeping import remember_ids, take_labeling
 from service.tracking.robust.candidates import (
     born_times,
     coexisted_markers,
@@ -808,17 +808,7 @@ class RobustTracker:
             )
         )  # fmt: skip
         m.pos = pos
-        measured = midx >= 0
-        measured[0] = False
-        held = np.where(measured, ids[np.maximum(midx, 0)], -1)
-        same = measured & (held == subj.lost_id)
-        subj.agree_n = np.where(
-            measured, np.where(same, subj.agree_n, 0) + subj.agree, subj.agree_n
-        ).astype(np.int64)
-        switch = measured & (held != subj.lost_id) & (subj.lost_id >= 0)
-        subj.prev_id = np.where(switch, subj.lost_id, subj.prev_id)
-        subj.lost_id = np.where(measured, held, subj.lost_id)
-        subj.agreed = np.where(measured, subj.agree, subj.agreed)
+        remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
         m.t = t
         sk._sigma = None
         if any_seen:
@@ -878,9 +868,8 @@ class RobustTracker:
         """The state-free labeling of a committed subject (the mean pose in the head's yaw
         frame, the learned lengths) in one compiled call (:func:`init.reid_labeling`)."""
         p, tp = self.params, self.topo
-        yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
-        head_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
-        prior = head_pos + subj.pose @ yaw.T
+        yaw, prior, head_dir = free.heading_prior(head_pos, head_rot, self.skeleton.head_axes,
+                                                  subj.pose, self._bone_dir)  # fmt: skip
         subj.lying = False
         fidx: IntArray
         differs: bool

@@ -795,3 +795,60 @@ def test_compiled_relabelings_match_the_dict_implementation(seed: int) -> None:
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_remember_ids_matches_the_numpy_bookkeeping(seed: int) -> None:
+    """The id memory kernel against the numpy block it replaced in ``_finish_tracking``."""
+    from service.tracking.robust.bookkeeping import remember_ids
+
+    rng = np.random.default_rng(seed)
+    nj, n = 9, 12
+    ids = rng.permutation(50)[:n].astype(np.int64)
+    lost = np.where(rng.random(nj) < 0.7, ids[rng.integers(0, n, nj)], -1).astype(np.int64)
+    prev = np.where(rng.random(nj) < 0.5, rng.integers(0, 50, nj), -1).astype(np.int64)
+    agree_n = rng.integers(0, 6, nj).astype(np.int64)
+    agreed = rng.random(nj) < 0.5
+    for _ in range(5):  # a few frames in a row, the ids partly continuing
+        midx = np.where(rng.random(nj) < 0.8, rng.integers(0, n, nj), -1).astype(np.int64)
+        agree = rng.random(nj) < 0.7
+        measured = midx >= 0
+        measured[0] = False
+        held = np.where(measured, ids[np.maximum(midx, 0)], -1)
+        same = measured & (held == lost)
+        want_n = np.where(measured, np.where(same, agree_n, 0) + agree, agree_n)
+        want_prev = np.where(measured & (held != lost) & (lost >= 0), lost, prev)
+        want_lost = np.where(measured, held, lost)
+        want_agreed = np.where(measured, agree, agreed)
+        remember_ids(midx, ids, agree, lost, prev, agree_n, agreed)
+        np.testing.assert_array_equal(agree_n, want_n)
+        np.testing.assert_array_equal(prev, want_prev)
+        np.testing.assert_array_equal(lost, want_lost)
+        np.testing.assert_array_equal(agreed, want_agreed)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_heading_prior_matches_the_numpy_expressions(seed: int) -> None:
+    """The re-identification's yaw frame, placed mean pose and turned bone directions in one
+    kernel, against ``yaw_frame`` and the matrix products they replaced (a head looking
+    straight down included: its heading comes from the right axis)."""
+    from service.tracking.robust.init import heading_prior, yaw_frame
+
+    rng = np.random.default_rng(seed)
+    axes = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    rot = q * np.sign(np.linalg.det(q))
+    if seed == 0:  # the forward axis turned straight down in the room (Rodrigues, a -> b)
+        a, b = axes[1], np.array([0.0, 0.0, -1.0])
+        v = np.cross(a, b)
+        vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        rot = np.eye(3) + vx + vx @ vx / (1.0 + a @ b)
+        assert (rot @ a)[2] < -0.999
+    pos = rng.normal(size=3) * 1000
+    pose = rng.normal(size=(7, 3)) * 300
+    bone_dir = rng.normal(size=(7, 3))
+    yaw, prior, turned = heading_prior(pos, rot, axes, pose, bone_dir)
+    want = yaw_frame(rot, axes)
+    np.testing.assert_allclose(yaw, want, atol=1e-12)
+    np.testing.assert_allclose(prior, pos + pose @ want.T, atol=1e-9)
+    np.testing.assert_allclose(turned, bone_dir @ (rot @ axes.T).T, atol=1e-12)
