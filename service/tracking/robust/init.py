@@ -32,18 +32,25 @@ PRIOR_CAP = 2.0  # the mean pose only breaks ties
 TORSO_FORWARD_FRACTION = 0.1  # markers on the torso front sit a little ahead of the head centre
 
 
+@numba.njit(cache=True)
 def yaw_frame(head_rot: FloatArray, head_axes: FloatArray) -> FloatArray:
     """(3, 3) columns (right, forward, up) in room coordinates: the head's heading on the floor.
 
     head_rot (3, 3) room = R @ body; head_axes (3, 3) rows are right/forward/up in body axes.
     """
-    fwd = head_rot @ head_axes[1]
-    fx, fy = float(fwd[0]), float(fwd[1])  # forward projected on the floor (room z up)
+    fx = fy = rx = ry = 0.0
+    for k in range(3):  # forward and right projected on the floor (room z up)
+        fx += head_rot[0, k] * head_axes[1, k]
+        fy += head_rot[1, k] * head_axes[1, k]
+        rx += head_rot[0, k] * head_axes[0, k]
+        ry += head_rot[1, k] * head_axes[0, k]
     if fx * fx + fy * fy < 0.09:  # looking straight up or down: right axis instead
-        right = head_rot @ head_axes[0]
-        fx, fy = -float(right[1]), float(right[0])  # up x right
+        fx, fy = -ry, rx  # up x right
     n = (fx * fx + fy * fy) ** 0.5
-    fx, fy = (fx / n, fy / n) if n > 1e-9 else (0.0, 1.0)
+    if n > 1e-9:
+        fx, fy = fx / n, fy / n
+    else:
+        fx, fy = 0.0, 1.0
     # columns: right = forward x up = (fy, -fx, 0), forward, up
     return np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
 
@@ -59,21 +66,7 @@ def heading_prior(
     """The re-identification's inputs from the head pose in one compiled call: the yaw frame
     (:func:`yaw_frame`), the mean pose ``pose`` (J, 3) placed in it at the head, and the mean
     pose's bone directions ``bone_dir`` (J, 3) turned with the head (``bone_dir @ (R A^T)^T``)."""
-    fwd = np.zeros(3)
-    right = np.zeros(3)
-    for c in range(3):
-        for k in range(3):
-            fwd[c] += head_rot[c, k] * head_axes[1, k]
-            right[c] += head_rot[c, k] * head_axes[0, k]
-    fx, fy = fwd[0], fwd[1]
-    if fx * fx + fy * fy < 0.09:
-        fx, fy = -right[1], right[0]
-    n = (fx * fx + fy * fy) ** 0.5
-    if n > 1e-9:
-        fx, fy = fx / n, fy / n
-    else:
-        fx, fy = 0.0, 1.0
-    yaw = np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
+    yaw = yaw_frame(head_rot, head_axes)
     nj = pose.shape[0]
     prior = np.empty((nj, 3))
     turned = np.empty((nj, 3))

@@ -827,12 +827,24 @@ def test_remember_ids_matches_the_numpy_bookkeeping(seed: int) -> None:
         np.testing.assert_array_equal(agreed, want_agreed)
 
 
+def _yaw_reference(head_rot: np.ndarray, head_axes: np.ndarray) -> np.ndarray:
+    """``init.yaw_frame`` as it was in numpy before it was compiled."""
+    fwd = head_rot @ head_axes[1]
+    fx, fy = float(fwd[0]), float(fwd[1])
+    if fx * fx + fy * fy < 0.09:
+        right = head_rot @ head_axes[0]
+        fx, fy = -float(right[1]), float(right[0])
+    n = (fx * fx + fy * fy) ** 0.5
+    fx, fy = (fx / n, fy / n) if n > 1e-9 else (0.0, 1.0)
+    return np.array([[fy, fx, 0.0], [-fx, fy, 0.0], [0.0, 0.0, 1.0]])
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_heading_prior_matches_the_numpy_expressions(seed: int) -> None:
     """The re-identification's yaw frame, placed mean pose and turned bone directions in one
-    kernel, against ``yaw_frame`` and the matrix products they replaced (a head looking
-    straight down included: its heading comes from the right axis)."""
-    from service.tracking.robust.init import heading_prior, yaw_frame
+    kernel, against the numpy expressions they replaced (a head looking straight down
+    included: its heading comes from the right axis)."""
+    from service.tracking.robust.init import heading_prior
 
     rng = np.random.default_rng(seed)
     axes = np.linalg.qr(rng.normal(size=(3, 3)))[0]
@@ -848,7 +860,7 @@ def test_heading_prior_matches_the_numpy_expressions(seed: int) -> None:
     pose = rng.normal(size=(7, 3)) * 300
     bone_dir = rng.normal(size=(7, 3))
     yaw, prior, turned = heading_prior(pos, rot, axes, pose, bone_dir)
-    want = yaw_frame(rot, axes)
+    want = _yaw_reference(rot, axes)
     np.testing.assert_allclose(yaw, want, atol=1e-12)
     np.testing.assert_allclose(prior, pos + pose @ want.T, atol=1e-9)
     np.testing.assert_allclose(turned, bone_dir @ (rot @ axes.T).T, atol=1e-12)
