@@ -116,6 +116,8 @@ class _Subject:
     # labeling is the state-free solve's too
     last_present: float = -math.inf
     anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
+    anchor_state: FloatArray = field(default_factory=lambda: np.zeros((2, 3)))  # head position
+    # (mm) and velocity (mm/s) at ``anchor_t``: what an uncarried head coasts from
     last_seen_any: float = -math.inf
 
 
@@ -388,8 +390,12 @@ class RobustTracker:
             if body_id in present or not subj.committed or gap > self.params.lost_after_s:
                 continue
             m = subj.motion
+            if subj.anchor_t == m.t:
+                # The head's motion state follows its coasted pose from here on: coasting from
+                # it compounded (~x1.6 a frame at 175 Hz, km within 0.1 s), from the anchor not.
+                subj.anchor_state = np.stack([m.seen_pos[0], m.vel[0]])
             tau = self.params.damping_s
-            pos = m.seen_pos[0] + m.vel[0] * tau * (1.0 - np.exp(-gap / tau))
+            pos = subj.anchor_state[0] + subj.anchor_state[1] * tau * (1.0 - np.exp(-gap / tau))
             out.append((body_id, pos, subj.head_rot))
         return out
 

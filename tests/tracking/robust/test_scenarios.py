@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from bench.bench_robust import Item, apply_condition, run, source_items
+from service.tracking.factory import make_tracker
 from service.tracking.skeleton import load_skeleton
 
 S19 = load_skeleton("paper-19")
@@ -178,6 +179,40 @@ def test_a_head_body_missing_for_two_seconds_is_carried_by_the_trunk() -> None:
     robust = run("robust", S19, cut, rate)
     assert robust.correct >= 0.99
     assert robust.reinits == 0
+
+
+def test_a_missing_head_body_with_its_trunk_hidden_coasts_from_its_last_pose() -> None:
+    """Head body and torso markers gone for 0.5 s, limbs in view: nothing carries the head.
+
+    Its coasted pose must stay where it was, moved at most by its damped last velocity (it used
+    to compound frame after frame, reaching km within 0.1 s: numediart_03_rolling).
+    """
+    items, rate = _synth("walk", 5.0)
+    torso = {"l_shoulder", "r_shoulder", "l_pelvis", "r_pelvis"}
+    gap = range(int(2.0 * rate), int(2.5 * rate))
+    cut = []
+    for f, it in enumerate(items):
+        if f in gap:
+            ids = it.inputs.marker_ids
+            keep = np.array([it.truth.labels.get(int(m)) not in torso for m in ids], np.bool_)
+            inputs = replace(
+                it.inputs, marker_ids=ids[keep], markers=it.inputs.markers[keep],
+                body_ids=it.inputs.body_ids[:0], body_positions=it.inputs.body_positions[:0],
+                body_rotations=it.inputs.body_rotations[:0],
+            )  # fmt: skip
+            labels = {m: j for m, j in it.truth.labels.items() if j not in torso}
+            it = Item(inputs, replace(it.truth, labels=labels))
+        cut.append(it)
+    tracker = make_tracker("robust", S19, rate_hz=rate)
+    errors = []
+    for f, (it, full) in enumerate(zip(cut, items, strict=True)):
+        res = tracker.update(it.inputs)
+        if f in gap:
+            assert len(res.subjects) == 1
+            errors.append(np.linalg.norm(res.subjects[0].positions[0] - full.inputs.body_positions[0]))
+    # walking at ~1.3 m/s for 0.5 s
+    assert max(errors) < 1000.0
+    assert run("robust", S19, cut, rate).correct >= 0.99
 
 
 def test_a_leg_hidden_at_the_start_is_acquired_when_it_appears() -> None:
