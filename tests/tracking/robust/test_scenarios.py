@@ -209,7 +209,8 @@ def test_a_missing_head_body_with_its_trunk_hidden_coasts_from_its_last_pose() -
         res = tracker.update(it.inputs)
         if f in gap:
             assert len(res.subjects) == 1
-            errors.append(np.linalg.norm(res.subjects[0].positions[0] - full.inputs.body_positions[0]))
+            head = res.subjects[0].positions[0]
+            errors.append(np.linalg.norm(head - full.inputs.body_positions[0]))
     # walking at ~1.3 m/s for 0.5 s
     assert max(errors) < 1000.0
     assert run("robust", S19, cut, rate).correct >= 0.99
