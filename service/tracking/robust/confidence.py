@@ -79,15 +79,23 @@ def joint_confidence(
 
 
 @numba.njit(cache=True)
-def near_joint_bits(
-    markers: FloatArray, idx: IntArray, positions: FloatArray, measured: BoolArray,
-    bone_len: FloatArray,
+def coexisting_bits(
+    markers: FloatArray, idx: IntArray, ids: IntArray, positions: FloatArray,
+    measured: BoolArray, bone_len: FloatArray, prev_id: IntArray, exempt_ids: IntArray,
+    exempt_bits: IntArray, old_ids: IntArray, old_bits: IntArray,
 ) -> IntArray:  # fmt: skip
-    """Per marker ``idx[k]``: bit j set where measured joint j is closer than its bone length
-    (mm) to it: the tracker's memory of coexisting distractors (``_note_coexisting``)."""
-    out = np.zeros(idx.shape[0], np.int64)
-    for k in range(idx.shape[0]):
+    """The tracker's memory of coexisting distractors (``_note_coexisting``), updated.
+
+    Per unlabeled marker ``idx[k]`` (its id ``ids[idx[k]]``): the bits its id had
+    (``old_ids`` / ``old_bits``), plus bit j for every ``measured`` joint closer than its bone
+    length (mm) to it; bits exempt for the id (``exempt_ids`` / ``exempt_bits``, and bit j where
+    it is ``prev_id[j]``) are not added.
+    """
+    n = idx.shape[0]
+    out = np.zeros(n, np.int64)
+    for k in range(n):
         i = idx[k]
+        mid = ids[i]
         b = 0
         for j in range(positions.shape[0]):
             if not measured[j]:
@@ -96,8 +104,14 @@ def near_joint_bits(
             for c in range(3):
                 e = markers[i, c] - positions[j, c]
                 d2 += e * e
-            if np.sqrt(d2) < bone_len[j]:
+            if np.sqrt(d2) < bone_len[j] and prev_id[j] != mid:
                 b |= 1 << j
+        for r in range(exempt_ids.shape[0]):
+            if exempt_ids[r] == mid:
+                b &= ~exempt_bits[r]
+        for r in range(old_ids.shape[0]):
+            if old_ids[r] == mid:
+                b |= old_bits[r]
         out[k] = b
     return out
 

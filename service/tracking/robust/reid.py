@@ -156,3 +156,14 @@ def any_returning(labels: IntArray, seen_t: NDArray[np.float64], t_prev: float) 
         if labels[j] >= 0 and seen_t[j] < t_prev:
             return True
     return False
+
+
+@numba.njit(cache=True)
+def takes_coexisting(proposed: IntArray, tracked: IntArray, coexisted: NDArray[np.bool_]) -> bool:
+    """Does ``proposed`` (J,) give some joint a new marker that ``coexisted`` (J, n) rules out
+    for it (a marker in view beside the joint's own, :meth:`RobustTracker._coexisted`)?"""
+    for j in range(proposed.shape[0]):
+        m = proposed[j]
+        if m >= 0 and m != tracked[j] and coexisted[j, m]:
+            return True
+    return False

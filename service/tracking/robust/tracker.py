@@ -45,14 +45,14 @@ from service.tracking.robust.candidates import (
 )
 from service.tracking.robust.confidence import (
     clean_markers,
+    coexisting_bits,
     finite_bodies,
     mark_labeled,
-    near_joint_bits,
     total_labeling_cost,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
-from service.tracking.robust.reid import any_returning, relabelings
+from service.tracking.robust.reid import any_returning, relabelings, takes_coexisting
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
@@ -97,7 +97,12 @@ class _Subject:
     tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
-    coexist: dict[int, int] = field(default_factory=dict)  # marker id -> bitmask of joints
+    # Marker ids left unlabeled last frame and, per id, the bitmask of joints it sat next to
+    coexist_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    coexist_bits: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # (J, n) this frame's :meth:`_coexisted`: computed for the tracking problem, read again
+    # by the re-identification
+    coexisted: BoolArray = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
     rivals: dict[int, int] = field(default_factory=dict)  # marker id -> joints it rivalled at start
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
@@ -119,13 +124,6 @@ class _Subject:
     anchor_state: FloatArray = field(default_factory=lambda: np.zeros((2, 3)))  # head position
     # (mm) and velocity (mm/s) at ``anchor_t``: what an uncarried head coasts from
     last_seen_any: float = -math.inf
-
-
-def _takes_coexisting(hyb: IntArray, midx: IntArray, coexisted: BoolArray) -> bool:
-    """Does ``hyb`` give some joint a new marker that ``coexisted`` (J, n) rules out for it?"""
-    moved = (hyb >= 0) & (hyb != midx)
-    js = np.flatnonzero(moved)
-    return bool(coexisted[js, hyb[js]].any())
 
 
 class RobustTracker:
@@ -302,34 +300,30 @@ class RobustTracker:
             if subj is None or not subj.committed:
                 continue
             if idx.shape[0] == 0:
-                subj.coexist = {}
+                subj.coexist_ids = subj.coexist_bits = np.zeros(0, np.int64)
                 continue
             # Only joints whose marker the state-free solve labels the same way: a joint that
             # holds a wrong marker (a wrist on the hand's) would bar its own marker for as long
             # as DTrack keeps that marker's id (HDM05: a hand unlabeled for 5 s).
             meas = (r.status == int(JointStatus.MEASURED)) & subj.agree
             meas[0] = False
-            bits = near_joint_bits(markers, idx, r.positions, meas, subj.bones.mean).tolist()
             # Markers whose sitting by a joint says nothing about which is the joint's:
             # (1) one that rivalled the joint's marker at the start lost on a prior that could
             # not tell the two apart (PiG motion: the start took LPSI for the left pelvis
             # marker, and LASI, there all along, was barred for the rest of the capture);
-            # (2) the marker a joint held before its present one: a joint that took a spare
-            # beside its own marker must not bar its own (CMU 85_02: a pelvis marker unlabeled
-            # for 2 s after its joint held a spare for 0.1 s).
+            # (2) the marker a joint held before its present one (``prev_id``): a joint that
+            # took a spare beside its own marker must not bar its own (CMU 85_02: a pelvis
+            # marker unlabeled for 2 s after its joint held a spare for 0.1 s).
             if subj.rivals:
                 free_ids = set(ids[idx].tolist())  # a rival labeled or gone is one no more
                 subj.rivals = {m: b for m, b in subj.rivals.items() if m in free_ids}
-            exempt = dict(subj.rivals)
-            for j, m in enumerate(subj.prev_id.tolist()):
-                if m >= 0:
-                    exempt[m] = exempt.get(m, 0) | (1 << j)
-            if exempt:
-                bits = [b & ~exempt.get(m, 0) for m, b in zip(ids[idx].tolist(), bits, strict=True)]
-            old = subj.coexist
-            subj.coexist = {
-                m: old.get(m, 0) | b for m, b in zip(ids[idx].tolist(), bits, strict=True)
-            }
+            rival_ids = np.fromiter(subj.rivals.keys(), np.int64, len(subj.rivals))
+            rival_bits = np.fromiter(subj.rivals.values(), np.int64, len(subj.rivals))
+            subj.coexist_bits = coexisting_bits(
+                markers, idx, ids, r.positions, meas, subj.bones.mean, subj.prev_id, rival_ids,
+                rival_bits, subj.coexist_ids, subj.coexist_bits,
+            )  # fmt: skip
+            subj.coexist_ids = ids[idx]
 
     def _clock(self, frame: FrameInput) -> float:
         """This frame's time (s): the timestamp if sane, else the previous one + a frame."""
@@ -607,6 +601,7 @@ class RobustTracker:
         # head row; a candidate of a joint whose parent is occluded judged by its grandparent.
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
         m, tp, sk = subj.motion, self.topo, subj.skips
+        subj.coexisted = self._coexisted(subj, ids, t)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
                 markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
@@ -616,16 +611,14 @@ class RobustTracker:
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
                 p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
                 p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
-                p.pair_cap, t - p.lost_after_s, self._coexisted(subj, ids, t),
+                p.pair_cap, t - p.lost_after_s, subj.coexisted,
             )
         )  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
-        if any_occluded and subj.coexist:
-            forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids,
-                              np.fromiter(subj.coexist.keys(), np.int64, len(subj.coexist)),
-                              np.fromiter(subj.coexist.values(), np.int64,
-                                          len(subj.coexist)))  # fmt: skip
+        if any_occluded and subj.coexist_ids.shape[0]:
+            forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
+                              subj.coexist_bits)  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
@@ -763,15 +756,12 @@ class RobustTracker:
         ]
         proposals += self._replacements(subj, midx, fidx, ids)
         adopt = midx.copy() if proposals else midx
-        coexisted: BoolArray | None = None
         for hyb, key in proposals:
             # Nor may a move give an occluded joint a marker that was in view beside its own
             # (the tracking candidates' rule, :meth:`_coexisted`): CMU 85_02's handspring moved
             # the right shoulder's marker, under one id for seconds, to a knee hidden a frame
             # before, the shoulder's stretched torso pairs costing more than "not seen".
-            if coexisted is None:
-                coexisted = self._coexisted(subj, ids, t)
-            if _takes_coexisting(hyb, midx, coexisted):
+            if takes_coexisting(hyb, midx, subj.coexisted):
                 continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)
@@ -853,7 +843,7 @@ class RobustTracker:
             x, y = int(fidx[j]), int(midx[j])
             if bool((midx == x).any()) or bool((fidx == y).any()):
                 continue
-            if (subj.coexist.get(int(ids[x]), 0) >> j) & 1:
+            if ((subj.coexist_bits[subj.coexist_ids == ids[x]] >> j) & 1).any():
                 continue
             hyb = midx.copy()
             hyb[j] = x

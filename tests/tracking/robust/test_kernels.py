@@ -864,3 +864,55 @@ def test_heading_prior_matches_the_numpy_expressions(seed: int) -> None:
     np.testing.assert_allclose(yaw, want, atol=1e-12)
     np.testing.assert_allclose(prior, pos + pose @ want.T, atol=1e-9)
     np.testing.assert_allclose(turned, bone_dir @ (rot @ axes.T).T, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_coexisting_bits_match_the_dict_bookkeeping(seed: int) -> None:
+    """The distractor memory kernel against the dict code it replaced in ``_note_coexisting``."""
+    from service.tracking.robust.confidence import coexisting_bits
+
+    rng = np.random.default_rng(seed)
+    nj, n = 9, 14
+    markers = rng.uniform(-300, 300, (n, 3))
+    ids = rng.permutation(40)[:n].astype(np.int64)
+    idx = np.sort(rng.permutation(n)[: int(rng.integers(1, n))]).astype(np.int64)
+    positions = rng.uniform(-300, 300, (nj, 3))
+    measured = rng.random(nj) < 0.7
+    bone = rng.uniform(50, 400, nj)
+    prev_id = np.where(rng.random(nj) < 0.5, ids[rng.integers(0, n, nj)], -1).astype(np.int64)
+    rivals = {int(i): int(rng.integers(0, 1 << nj)) for i in rng.choice(ids, 3)}
+    old = {int(i): int(rng.integers(0, 1 << nj)) for i in rng.choice(ids, 5)}
+    # the former code: distances per joint, exemptions as a dict, the update as a dict
+    near = []
+    for i in idx.tolist():
+        d = np.linalg.norm(markers[i] - positions, axis=1)
+        near.append(sum(1 << j for j in range(nj) if measured[j] and d[j] < bone[j]))
+    exempt = dict(rivals)
+    for j, m in enumerate(prev_id.tolist()):
+        if m >= 0:
+            exempt[m] = exempt.get(m, 0) | (1 << j)
+    keys = ids[idx].tolist()
+    want = [old.get(m, 0) | (b & ~exempt.get(m, 0)) for m, b in zip(keys, near, strict=True)]
+    got = coexisting_bits(
+        markers, idx, ids, positions, measured, bone, prev_id,
+        np.array(list(rivals), np.int64), np.array(list(rivals.values()), np.int64),
+        np.array(list(old), np.int64), np.array(list(old.values()), np.int64),
+    )  # fmt: skip
+    np.testing.assert_array_equal(got, np.array(want, np.int64))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_takes_coexisting_matches_the_numpy_test(seed: int) -> None:
+    from service.tracking.robust.reid import takes_coexisting
+
+    rng = np.random.default_rng(seed)
+    nj, n = 9, 7
+    for _ in range(20):
+        tracked = np.where(rng.random(nj) < 0.7, rng.integers(0, n, nj), -1).astype(np.int64)
+        proposed = tracked.copy()
+        moved = rng.random(nj) < 0.3
+        proposed[moved] = rng.integers(-1, n, int(moved.sum()))
+        coexisted = rng.random((nj, n)) < 0.15
+        js = np.flatnonzero((proposed >= 0) & (proposed != tracked))  # the former numpy code
+        want = bool(coexisted[js, proposed[js]].any())
+        assert takes_coexisting(proposed, tracked, coexisted) is want
