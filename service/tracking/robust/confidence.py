@@ -168,17 +168,35 @@ def clean_markers(markers: FloatArray) -> tuple[FloatArray, BoolArray]:
 
 
 @numba.njit(cache=True)
-def finite_bodies(pos: FloatArray, rot: FloatArray, n: int) -> BoolArray:
-    """(n,) 6DOF bodies whose position (n, 3) and rotation (n, 3, 3) are all finite."""
-    out = np.empty(n, np.bool_)
+def head_rows(
+    ids: IntArray, pos: FloatArray, rot: FloatArray, head_ids: IntArray, any_body: bool
+) -> IntArray:
+    """Rows of this frame's 6DOF bodies that are heads: finite position (n, 3) and rotation
+    (n, 3, 3), an id in ``head_ids`` (every id if ``any_body``), each id once (its first row).
+    Rows beyond the shortest of the three arrays are ignored."""
+    n = min(ids.shape[0], pos.shape[0], rot.shape[0])
+    out = np.empty(n, np.int64)
+    m = 0
     for k in range(n):
         ok = True
         for c in range(3):
             ok = ok and np.isfinite(pos[k, c])
             for r in range(3):
                 ok = ok and np.isfinite(rot[k, c, r])
-        out[k] = ok
-    return out
+        if not ok:
+            continue
+        if not any_body:
+            ok = False
+            for h in range(head_ids.shape[0]):
+                ok = ok or head_ids[h] == ids[k]
+            if not ok:
+                continue
+        for q in range(m):
+            ok = ok and ids[out[q]] != ids[k]
+        if ok:
+            out[m] = k
+            m += 1
+    return out[:m]
 
 
 @numba.njit(cache=True)

@@ -167,3 +167,30 @@ def takes_coexisting(proposed: IntArray, tracked: IntArray, coexisted: NDArray[n
         if m >= 0 and m != tracked[j] and coexisted[j, m]:
             return True
     return False
+
+
+@numba.njit(cache=True)
+def replacement_joints(
+    tracked: IntArray, free_: IntArray, agree_n: IntArray, confirm: int, ids: IntArray,
+    coexist_ids: IntArray, coexist_bits: IntArray,
+) -> IntArray:  # fmt: skip
+    """Joints (not the head) whose tracked marker the state-free labeling would replace by one
+    tracking leaves unlabeled, while dropping the tracked one (which it uses nowhere): where it
+    has not confirmed the tracked marker for ``confirm`` frames (``agree_n``) and the new
+    marker's id is not remembered as a spare beside the joint (``coexist_*``)."""
+    nj = tracked.shape[0]
+    out = np.empty(nj, np.int64)
+    m = 0
+    for j in range(1, nj):
+        x, y = free_[j], tracked[j]
+        if x < 0 or y < 0 or x == y or agree_n[j] >= confirm:
+            continue
+        clash = False
+        for k in range(nj):
+            clash = clash or tracked[k] == x or free_[k] == y
+        for r in range(coexist_ids.shape[0]):
+            clash = clash or (coexist_ids[r] == ids[x] and (coexist_bits[r] >> j) & 1 == 1)
+        if not clash:
+            out[m] = j
+            m += 1
+    return out[:m]

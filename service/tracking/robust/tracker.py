@@ -46,13 +46,18 @@ from service.tracking.robust.candidates import (
 from service.tracking.robust.confidence import (
     clean_markers,
     coexisting_bits,
-    finite_bodies,
+    head_rows,
     mark_labeled,
     total_labeling_cost,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
-from service.tracking.robust.reid import any_returning, relabelings, takes_coexisting
+from service.tracking.robust.reid import (
+    any_returning,
+    relabelings,
+    replacement_joints,
+    takes_coexisting,
+)
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
@@ -150,6 +155,7 @@ class RobustTracker:
         self.skeleton = skeleton
         self.rate_hz = rate_hz
         self.head_ids = None if head_ids is None else frozenset(int(h) for h in head_ids)
+        self._head_id_array = np.array(sorted(self.head_ids or ()), np.int64)
         self.params = params or Params()
         self.topo: Topology = build_topology(skeleton)
         self._bone_ref, self._pair_ref = reference_lengths(skeleton, self.topo)
@@ -350,21 +356,11 @@ class RobustTracker:
         return t
 
     def _heads(self, frame: FrameInput) -> list[tuple[int, FloatArray, FloatArray]]:
-        out: list[tuple[int, FloatArray, FloatArray]] = []
         bids = np.asarray(frame.body_ids, dtype=np.int64).reshape(-1)
         bpos = np.asarray(frame.body_positions, dtype=np.float64).reshape(-1, 3)
         brot = np.asarray(frame.body_rotations, dtype=np.float64).reshape(-1, 3, 3)
-        n = min(bids.shape[0], bpos.shape[0], brot.shape[0])
-        finite: list[bool] = finite_bodies(bpos, brot, n).tolist()
-        for k, b in enumerate(bids[:n].tolist()):
-            if self.head_ids is not None and b not in self.head_ids:
-                continue
-            if not finite[k]:
-                continue
-            if any(b == o for o, _, _ in out):
-                continue
-            out.append((b, bpos[k].copy(), brot[k].copy()))
-        return out
+        rows = head_rows(bids, bpos, brot, self._head_id_array, self.head_ids is None).tolist()
+        return [(int(bids[k]), bpos[k].copy(), brot[k].copy()) for k in rows]
 
     # -- subjects -----------------------------------------------------------------------------
 
@@ -835,18 +831,12 @@ class RobustTracker:
         lose to a spare at a better length), and not for a marker remembered as a spare beside
         the joint.
         """
-        p = self.params
         out: list[tuple[IntArray, tuple[int, ...]]] = []
-        unconfirmed = (fidx >= 0) & (midx >= 0) & (fidx != midx) & (subj.agree_n < p.commit_frames)
-        unconfirmed[0] = False
-        for j in np.flatnonzero(unconfirmed).tolist():
-            x, y = int(fidx[j]), int(midx[j])
-            if bool((midx == x).any()) or bool((fidx == y).any()):
-                continue
-            if ((subj.coexist_bits[subj.coexist_ids == ids[x]] >> j) & 1).any():
-                continue
+        js = replacement_joints(midx, fidx, subj.agree_n, self.params.commit_frames, ids,
+                                subj.coexist_ids, subj.coexist_bits)  # fmt: skip
+        for j in js.tolist():
             hyb = midx.copy()
-            hyb[j] = x
+            hyb[j] = fidx[j]
             out.append((hyb, (j,)))
         return out
 

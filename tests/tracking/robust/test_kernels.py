@@ -574,7 +574,7 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
     numpy expressions they replace."""
     from service.tracking.robust.confidence import (
         clean_markers,
-        finite_bodies,
+        head_rows,
         mark_labeled,
         valid_rows,
     )
@@ -591,8 +591,17 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
     brot = rng.normal(size=(4, 3, 3))
     bpos[rng.random((4, 3)) < 0.1] = np.inf
     brot[rng.random((4, 3, 3)) < 0.05] = np.nan
-    want = np.isfinite(bpos[:3]).all(axis=1) & np.isfinite(brot[:3]).all(axis=(1, 2))
-    np.testing.assert_array_equal(finite_bodies(bpos, brot, 3), want)
+    bids = rng.integers(1, 4, 3).astype(np.int64)  # ids may repeat; rows beyond 3 ignored
+    heads = np.array([1, 2], np.int64)
+    for any_body in (True, False):
+        want, seen = [], set()  # the former loop of RobustTracker._heads
+        for k, b in enumerate(bids.tolist()):
+            finite = np.isfinite(bpos[k]).all() and np.isfinite(brot[k]).all()
+            if finite and (any_body or b in heads.tolist()) and b not in seen:
+                want.append(k)
+                seen.add(b)
+        got_rows = head_rows(bids, bpos, brot, heads, any_body)
+        np.testing.assert_array_equal(got_rows, np.array(want, np.int64))
     owned = np.full(9, -1, np.int64)
     ref_owned = owned.copy()
     rows = []
@@ -916,3 +925,31 @@ def test_takes_coexisting_matches_the_numpy_test(seed: int) -> None:
         js = np.flatnonzero((proposed >= 0) & (proposed != tracked))  # the former numpy code
         want = bool(coexisted[js, proposed[js]].any())
         assert takes_coexisting(proposed, tracked, coexisted) is want
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_replacement_joints_match_the_numpy_selection(seed: int) -> None:
+    from service.tracking.robust.reid import replacement_joints
+
+    rng = np.random.default_rng(seed)
+    nj, n = 9, 8
+    ids = rng.permutation(30)[:n].astype(np.int64)
+    for _ in range(30):
+        tracked = np.where(rng.random(nj) < 0.7, rng.integers(0, n, nj), -1).astype(np.int64)
+        free_ = np.where(rng.random(nj) < 0.7, rng.integers(0, n, nj), -1).astype(np.int64)
+        agree_n = rng.integers(0, 5, nj).astype(np.int64)
+        co_ids = rng.choice(ids, 3, replace=False).astype(np.int64)
+        co_bits = rng.integers(0, 1 << nj, 3).astype(np.int64)
+        # the former numpy code of RobustTracker._replacements
+        unconfirmed = (free_ >= 0) & (tracked >= 0) & (free_ != tracked) & (agree_n < 3)
+        unconfirmed[0] = False
+        want = []
+        for j in np.flatnonzero(unconfirmed).tolist():
+            x, y = int(free_[j]), int(tracked[j])
+            if (tracked == x).any() or (free_ == y).any():
+                continue
+            if ((co_bits[co_ids == ids[x]] >> j) & 1).any():
+                continue
+            want.append(j)
+        got = replacement_joints(tracked, free_, agree_n, 3, ids, co_ids, co_bits)
+        np.testing.assert_array_equal(got, np.array(want, np.int64))
