@@ -131,6 +131,25 @@ class _Subject:
     last_seen_any: float = -math.inf
 
 
+def at_child_end(
+    marker: FloatArray, joint_pred: FloatArray, child_pred: FloatArray, bone: float
+) -> bool:
+    """Is ``marker`` at the child's end of a bone whose both ends are predicted (mm)?
+
+    Within a quarter of the bone of the child's prediction and farther than three quarters
+    from the joint's. Two occluded neighbours are predicted from one motion (each follows its
+    parent, or their common velocity), so their predictions err together and the bone between
+    them keeps its direction better than either its place: a marker at one end of it is that
+    end's (CMU 85_12: a planted foot back 3 mm from its prediction, 150 mm from its hidden
+    ankle's, both with a sigma of 250-350 mm, and the knee-to-marker distance fitting the
+    shank: the ankle took it and the pair stayed swapped for 0.8 s). The middle half decides
+    nothing: a handspring's elbow came back 114 mm from its hidden wrist's prediction.
+    """
+    near = float(np.linalg.norm(marker - child_pred))
+    far = float(np.linalg.norm(marker - joint_pred))
+    return near < 0.25 * bone and far > 0.75 * bone
+
+
 class RobustTracker:
     """The robust labeler (``make_tracker("robust", skeleton, rate_hz=...)``).
 
@@ -639,15 +658,21 @@ class RobustTracker:
         return out
 
     def _bridge(
-        self, subj: _Subject, midx: IntArray, markers: FloatArray, head_pos: FloatArray
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        head_pos: FloatArray,
+        pred: FloatArray,
     ) -> IntArray:
         """A marker returning to an occluded joint whose occluded child fits it better.
 
         When a joint and its child were both unseen last frame and one marker comes back, the
         exact solve gives it to the joint nearer the root (a marker whose parent is unseen pays
-        the floating dangle twice). Measured from the grandparent, the marker is the child's
-        where its distance fits the learned grandparent-to-child distance (knee to foot) better
-        than the joint's bone (knee to ankle): then it is moved to the child.
+        the floating dangle twice). The marker is moved to the child where, measured from the
+        grandparent, its distance fits the learned grandparent-to-child distance (knee to foot)
+        better than the joint's bone (knee to ankle), or where it sits at the child's end of
+        the predicted bone (:func:`at_child_end`).
         """
         m = subj.motion
         if not any_returning(midx, m.seen_t, m.t):
@@ -675,7 +700,8 @@ class RobustTracker:
             cj = min(0.5 * ((d - subj.bones.mean[j]) / bs[j]) ** 2, p.pair_cap)
             for k in kids:
                 ck = min(0.5 * ((d - subj.skips.mean[k]) / ss[k]) ** 2, p.pair_cap)
-                if ck < cj:
+                x = markers[out[j]]
+                if ck < cj or at_child_end(x, pred[j], pred[k], subj.bones.mean[k]):
                     out = out.copy()
                     out[k] = out[j]
                     out[j] = -1
@@ -740,7 +766,7 @@ class RobustTracker:
             if np.unique(held).shape[0] == held.shape[0]:
                 midx = cand
         # A marker returning to an occluded joint and its occluded child: whose is it?
-        midx = self._bridge(subj, midx, markers, head_pos)
+        midx = self._bridge(subj, midx, markers, head_pos, pred)
         agree = (midx >= 0) & (fidx == midx)
         subj.agree = agree
         cost_t = None

@@ -417,6 +417,12 @@ _REAL_CASES = {
     # every dimension no seen neighbour pins.
     "a-floating-joint-pays-its-growth-in-three-dimensions": (
         "hdm05_bd_05-01_01", "occlusion", 2, 8.0, 60.0, 0.99),
+    # CMU 85_12: ankle and foot hidden, the planted foot's marker came back 3 mm from its
+    # prediction and 150 mm from the ankle's, at a knee distance that fits the shank; the
+    # ankle took it and the pair stayed swapped for 0.8 s (97.5 %). A marker at the child's
+    # end of a bone whose both ends are predicted is the child's.
+    "a-marker-at-the-child-end-of-a-predicted-bone-is-the-childs": (
+        "cmu_85_12", "occlusion", 1, 8.0, 60.0, 0.99),
 }  # fmt: skip
 
 

@@ -147,13 +147,16 @@ def test_a_returning_distal_marker_goes_to_the_child_it_fits() -> None:
     wrong[ankle], wrong[foot] = foot_marker, -1
     markers = np.asarray(it.inputs.markers, dtype=np.float64)
     head = np.asarray(it.inputs.body_positions, dtype=np.float64)[0]
-    fixed = tracker._bridge(subj, wrong, markers, head)
+    # predictions that place no marker at either end of the ankle-foot bone: the distance
+    # from the knee decides alone
+    pred = np.tile(markers[foot_marker], (len(skel.joints), 1))
+    fixed = tracker._bridge(subj, wrong, markers, head, pred)
     assert fixed[foot] == foot_marker
     assert fixed[ankle] == -1
     # the ankle's own marker stays the ankle's
     right = midx.copy()
     right[foot] = -1
-    assert np.array_equal(tracker._bridge(subj, right, markers, head), right)
+    assert np.array_equal(tracker._bridge(subj, right, markers, head, pred), right)
 
 
 @pytest.mark.parametrize("scenario", ["stress", "arm-occlusion", "two-people"])
@@ -355,3 +358,15 @@ def test_a_frame_without_markers_holds_the_subject_as_predicted() -> None:
         truth = it.truth.labels
         acc.append(sum(given.get(m) == j for m, j in truth.items()) / max(len(truth), 1))
     assert min(acc[int(1.5 * rate) :]) == 1.0  # right from the first frame after the gap
+
+
+def test_a_marker_is_at_the_child_end_of_a_predicted_bone_only_near_that_end() -> None:
+    from service.tracking.robust.tracker import at_child_end
+
+    joint, child = np.zeros(3), np.array([0.0, 0.0, -200.0])  # a 200 mm bone
+    assert at_child_end(np.array([10.0, 0.0, -195.0]), joint, child, 200.0)
+    assert not at_child_end(np.array([0.0, 0.0, -5.0]), joint, child, 200.0)  # the joint's end
+    assert not at_child_end(np.array([0.0, 0.0, -100.0]), joint, child, 200.0)  # the middle
+    # near the child's prediction, but not far from the joint's (the two predicted too close)
+    assert not at_child_end(np.array([0.0, 0.0, -160.0]), np.array([0.0, 0.0, -80.0]),
+                            child, 200.0)  # fmt: skip
