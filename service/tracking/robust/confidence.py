@@ -81,15 +81,17 @@ def joint_confidence(
 @numba.njit(cache=True)
 def coexisting_bits(
     markers: FloatArray, idx: IntArray, ids: IntArray, positions: FloatArray,
-    measured: BoolArray, bone_len: FloatArray, prev_id: IntArray, exempt_ids: IntArray,
-    exempt_bits: IntArray, old_ids: IntArray, old_bits: IntArray,
+    status: IntArray, measured_code: int, agree: BoolArray, bone_len: FloatArray,
+    prev_id: IntArray, exempt_ids: IntArray, exempt_bits: IntArray, old_ids: IntArray,
+    old_bits: IntArray,
 ) -> IntArray:  # fmt: skip
     """The tracker's memory of coexisting distractors (``_note_coexisting``), updated.
 
     Per unlabeled marker ``idx[k]`` (its id ``ids[idx[k]]``): the bits its id had
-    (``old_ids`` / ``old_bits``), plus bit j for every ``measured`` joint closer than its bone
-    length (mm) to it; bits exempt for the id (``exempt_ids`` / ``exempt_bits``, and bit j where
-    it is ``prev_id[j]``) are not added.
+    (``old_ids`` / ``old_bits``), plus bit j for every joint but the head whose ``status`` is
+    ``measured_code`` and whose label the state-free solve shares (``agree``), closer than its
+    bone length (mm) to it; bits exempt for the id (``exempt_ids`` / ``exempt_bits``, and bit j
+    where it is ``prev_id[j]``) are not added.
     """
     n = idx.shape[0]
     out = np.zeros(n, np.int64)
@@ -97,8 +99,8 @@ def coexisting_bits(
         i = idx[k]
         mid = ids[i]
         b = 0
-        for j in range(positions.shape[0]):
-            if not measured[j]:
+        for j in range(1, positions.shape[0]):
+            if status[j] != measured_code or not agree[j]:
                 continue
             d2 = 0.0
             for c in range(3):
@@ -205,6 +207,18 @@ def mark_labeled(labeled: BoolArray, marker_index: IntArray) -> None:
     for j in range(marker_index.shape[0]):
         if marker_index[j] >= 0:
             labeled[marker_index[j]] = True
+
+
+@numba.njit(cache=True)
+def unlabeled_valid(valid: BoolArray, labeled: BoolArray) -> IntArray:
+    """Indices (ascending) of the markers that are ``valid`` and not ``labeled`` (n,)."""
+    out = np.empty(valid.shape[0], np.int64)
+    m = 0
+    for i in range(valid.shape[0]):
+        if valid[i] and not labeled[i]:
+            out[m] = i
+            m += 1
+    return out[:m]
 
 
 @numba.njit(cache=True)

@@ -49,6 +49,7 @@ from service.tracking.robust.confidence import (
     head_rows,
     mark_labeled,
     total_labeling_cost,
+    unlabeled_valid,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
@@ -80,6 +81,8 @@ from service.tracking.types import (
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+_NONE = np.zeros(0, np.int64)  # read only: an empty id / bitmask list
+_MEASURED = int(JointStatus.MEASURED)
 
 KEEP_BONES_ITERATIONS = 2
 COMMIT_SEEN_FRACTION = 2.0 / 3.0  # an initial labeling must see this share of the joints
@@ -176,6 +179,7 @@ class RobustTracker:
         self.head_ids = None if head_ids is None else frozenset(int(h) for h in head_ids)
         self._head_id_array = np.array(sorted(self.head_ids or ()), np.int64)
         self.params = params or Params()
+        self._alpha = (math.nan, 0.0)  # (rate, Params.learn_alpha(rate)) of the last frame
         self.topo: Topology = build_topology(skeleton)
         self._bone_ref, self._pair_ref = reference_lengths(skeleton, self.topo)
         self._mean_pose = free.mean_pose(skeleton, self.topo, self._bone_ref)
@@ -301,7 +305,7 @@ class RobustTracker:
         labeled = np.zeros(markers.shape[0], np.bool_)
         for r in results:
             mark_labeled(labeled, r.marker_index)
-        unlabeled = np.flatnonzero(valid & ~labeled).astype(np.int64, copy=False)
+        unlabeled = unlabeled_valid(valid, labeled)
         self._note_coexisting(results, markers, ids, unlabeled)
         return TrackResult(
             frame=int(frame.frame),
@@ -327,11 +331,9 @@ class RobustTracker:
             if idx.shape[0] == 0:
                 subj.coexist_ids = subj.coexist_bits = np.zeros(0, np.int64)
                 continue
-            # Only joints whose marker the state-free solve labels the same way: a joint that
-            # holds a wrong marker (a wrist on the hand's) would bar its own marker for as long
-            # as DTrack keeps that marker's id (HDM05: a hand unlabeled for 5 s).
-            meas = (r.status == int(JointStatus.MEASURED)) & subj.agree
-            meas[0] = False
+            # Only joints whose marker the state-free solve labels the same way (``agree``): a
+            # joint that holds a wrong marker (a wrist on the hand's) would bar its own marker
+            # for as long as DTrack keeps that marker's id (HDM05: a hand unlabeled for 5 s).
             # Markers whose sitting by a joint says nothing about which is the joint's:
             # (1) one that rivalled the joint's marker at the start lost on a prior that could
             # not tell the two apart (PiG motion: the start took LPSI for the left pelvis
@@ -342,11 +344,14 @@ class RobustTracker:
             if subj.rivals:
                 free_ids = set(ids[idx].tolist())  # a rival labeled or gone is one no more
                 subj.rivals = {m: b for m, b in subj.rivals.items() if m in free_ids}
-            rival_ids = np.fromiter(subj.rivals.keys(), np.int64, len(subj.rivals))
-            rival_bits = np.fromiter(subj.rivals.values(), np.int64, len(subj.rivals))
+            rival_ids, rival_bits = _NONE, _NONE
+            if subj.rivals:
+                rival_ids = np.fromiter(subj.rivals.keys(), np.int64, len(subj.rivals))
+                rival_bits = np.fromiter(subj.rivals.values(), np.int64, len(subj.rivals))
             subj.coexist_bits = coexisting_bits(
-                markers, idx, ids, r.positions, meas, subj.bones.mean, subj.prev_id, rival_ids,
-                rival_bits, subj.coexist_ids, subj.coexist_bits,
+                markers, idx, ids, r.positions, r.status, _MEASURED, subj.agree,
+                subj.bones.mean, subj.prev_id, rival_ids, rival_bits, subj.coexist_ids,
+                subj.coexist_bits,
             )  # fmt: skip
             subj.coexist_ids = ids[idx]
 
@@ -811,7 +816,10 @@ class RobustTracker:
         # labels the same way: a swap that tracking keeps, ankle/foot, must not teach the bones
         # its own lengths), track age and confidence: one compiled pass.
         m, tp, bn, pr, sk = subj.motion, self.topo, subj.bones, subj.pairs, subj.skips
-        alpha = p.learn_alpha(self.rate)
+        rate = self.rate
+        if self._alpha[0] != rate:
+            self._alpha = (rate, p.learn_alpha(rate))
+        alpha = self._alpha[1]
         pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
             take_labeling(
                 midx, markers, ids, pred, sig, head_pos, head_rot, agree, t, tp.parents,

@@ -576,6 +576,7 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
         clean_markers,
         head_rows,
         mark_labeled,
+        unlabeled_valid,
         valid_rows,
     )
     from service.tracking.robust.solver import claim_markers
@@ -624,6 +625,7 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
         mask[r[r >= 0]] = True
         mark_labeled(got_mask, r)
     np.testing.assert_array_equal(got_mask, mask)
+    np.testing.assert_array_equal(unlabeled_valid(valid, mask), np.flatnonzero(valid & ~mask))
 
 
 @pytest.mark.parametrize("seed", range(30))
@@ -886,7 +888,10 @@ def test_coexisting_bits_match_the_dict_bookkeeping(seed: int) -> None:
     ids = rng.permutation(40)[:n].astype(np.int64)
     idx = np.sort(rng.permutation(n)[: int(rng.integers(1, n))]).astype(np.int64)
     positions = rng.uniform(-300, 300, (nj, 3))
-    measured = rng.random(nj) < 0.7
+    status = rng.integers(0, 3, nj).astype(np.int64)
+    agree = rng.random(nj) < 0.8
+    measured = (status == 1) & agree  # the former mask of _note_coexisting
+    measured[0] = False
     bone = rng.uniform(50, 400, nj)
     prev_id = np.where(rng.random(nj) < 0.5, ids[rng.integers(0, n, nj)], -1).astype(np.int64)
     rivals = {int(i): int(rng.integers(0, 1 << nj)) for i in rng.choice(ids, 3)}
@@ -903,7 +908,7 @@ def test_coexisting_bits_match_the_dict_bookkeeping(seed: int) -> None:
     keys = ids[idx].tolist()
     want = [old.get(m, 0) | (b & ~exempt.get(m, 0)) for m, b in zip(keys, near, strict=True)]
     got = coexisting_bits(
-        markers, idx, ids, positions, measured, bone, prev_id,
+        markers, idx, ids, positions, status, 1, agree, bone, prev_id,
         np.array(list(rivals), np.int64), np.array(list(rivals.values()), np.int64),
         np.array(list(old), np.int64), np.array(list(old.values()), np.int64),
     )  # fmt: skip
