@@ -81,7 +81,7 @@ from service.tracking.types import (
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
-_NONE = np.zeros(0, np.int64)  # read only: an empty id / bitmask list
+_NONE = np.zeros(0, np.int64)  # an empty id / bitmask list (never written)
 _MEASURED = int(JointStatus.MEASURED)
 
 KEEP_BONES_ITERATIONS = 2
@@ -129,8 +129,8 @@ class _Subject:
     # labeling is the state-free solve's too
     last_present: float = -math.inf
     anchor_t: float = -math.inf  # head body measured, or its pose carried by the trunk markers
-    anchor_state: FloatArray = field(default_factory=lambda: np.zeros((2, 3)))  # head position
-    # (mm) and velocity (mm/s) at ``anchor_t``: what an uncarried head coasts from
+    anchor_state: FloatArray = field(default_factory=lambda: np.full((2, 3), np.nan))  # head
+    # position (mm) and velocity (mm/s) at ``anchor_t``: what an uncarried head coasts from
     last_seen_any: float = -math.inf
 
 
@@ -404,9 +404,10 @@ class RobustTracker:
             if body_id in present or not subj.committed or gap > self.params.lost_after_s:
                 continue
             m = subj.motion
-            if subj.anchor_t == m.t:
-                # The head's motion state follows its coasted pose from here on: coasting from
-                # it compounded (~x1.6 a frame at 175 Hz, km within 0.1 s), from the anchor not.
+            if subj.anchor_t == m.t or not np.isfinite(subj.anchor_state).all():
+                # From here on the head's motion state follows its own coasted pose: coasting
+                # from that state compounded the drift (x1.6 a frame at 175 Hz, km within
+                # 0.1 s); from the state at the anchor it cannot.
                 subj.anchor_state = np.stack([m.seen_pos[0], m.vel[0]])
             tau = self.params.damping_s
             pos = subj.anchor_state[0] + subj.anchor_state[1] * tau * (1.0 - np.exp(-gap / tau))
