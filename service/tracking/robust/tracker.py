@@ -701,12 +701,12 @@ class RobustTracker:
             if not kids:
                 continue
             anchor = head_pos if q == 0 else markers[out[q]]
-            d = float(np.linalg.norm(markers[out[j]] - anchor))
+            x = markers[out[j]]
+            d = float(np.linalg.norm(x - anchor))
             bs, ss = subj.bones.sigma(p), subj.skips.sigma(p)
             cj = min(0.5 * ((d - subj.bones.mean[j]) / bs[j]) ** 2, p.pair_cap)
             for k in kids:
                 ck = min(0.5 * ((d - subj.skips.mean[k]) / ss[k]) ** 2, p.pair_cap)
-                x = markers[out[j]]
                 if ck < cj or at_child_end(x, pred[j], pred[k], subj.bones.mean[k]):
                     out = out.copy()
                     out[k] = out[j]

@@ -162,20 +162,7 @@ def test_a_head_body_missing_for_two_seconds_is_carried_by_the_trunk() -> None:
     """The head body drops out for longer than ``lost_after_s`` while the markers stay."""
     items, rate = _synth("walk", 6.0)
     gap = range(int(2.0 * rate), int(4.0 * rate))
-    cut = [
-        Item(
-            replace(
-                it.inputs,
-                body_ids=it.inputs.body_ids[:0],
-                body_positions=it.inputs.body_positions[:0],
-                body_rotations=it.inputs.body_rotations[:0],
-            )
-            if f in gap
-            else it.inputs,
-            it.truth,
-        )
-        for f, it in enumerate(items)
-    ]
+    cut = _without_head(items, gap)
     robust = run("robust", S19, cut, rate)
     assert robust.correct >= 0.99
     assert robust.reinits == 0
@@ -190,19 +177,7 @@ def test_a_missing_head_body_with_its_trunk_hidden_coasts_from_its_last_pose() -
     items, rate = _synth("walk", 5.0)
     torso = {"l_shoulder", "r_shoulder", "l_pelvis", "r_pelvis"}
     gap = range(int(2.0 * rate), int(2.5 * rate))
-    cut = []
-    for f, it in enumerate(items):
-        if f in gap:
-            ids = it.inputs.marker_ids
-            keep = np.array([it.truth.labels.get(int(m)) not in torso for m in ids], np.bool_)
-            inputs = replace(
-                it.inputs, marker_ids=ids[keep], markers=it.inputs.markers[keep],
-                body_ids=it.inputs.body_ids[:0], body_positions=it.inputs.body_positions[:0],
-                body_rotations=it.inputs.body_rotations[:0],
-            )  # fmt: skip
-            labels = {m: j for m, j in it.truth.labels.items() if j not in torso}
-            it = Item(inputs, replace(it.truth, labels=labels))
-        cut.append(it)
+    cut = _without_head(_hide(items, torso, gap), gap)
     tracker = make_tracker("robust", S19, rate_hz=rate)
     errors = []
     for f, (it, full) in enumerate(zip(cut, items, strict=True)):
@@ -220,15 +195,7 @@ def test_a_leg_hidden_at_the_start_is_acquired_when_it_appears() -> None:
     """Joints unseen when the subject starts are predicted where the start pose hangs them."""
     items, rate = _synth("walk", 5.0)
     leg = {"l_knee", "l_ankle", "l_foot"}
-    cut = []
-    for f, it in enumerate(items):
-        if f < int(1.0 * rate):
-            ids = it.inputs.marker_ids
-            keep = np.array([it.truth.labels.get(int(m)) not in leg for m in ids], np.bool_)
-            inputs = replace(it.inputs, marker_ids=ids[keep], markers=it.inputs.markers[keep])
-            labels = {m: j for m, j in it.truth.labels.items() if j not in leg}
-            it = Item(inputs, replace(it.truth, labels=labels))
-        cut.append(it)
+    cut = _hide(items, leg, range(int(1.0 * rate)))
     robust = run("robust", S19, cut, rate)
     assert robust.correct >= 0.99
     assert robust.longest_wrong <= 3
@@ -248,7 +215,23 @@ def _move_marker(items: list[Item], joint: str, toward: str, share: float) -> li
     return out
 
 
+def _without_head(items: list[Item], frames: range) -> list[Item]:
+    """``items`` with no 6DOF body in ``frames``."""
+    out = []
+    for f, it in enumerate(items):
+        if f in frames:
+            no_body = replace(
+                it.inputs, body_ids=it.inputs.body_ids[:0],
+                body_positions=it.inputs.body_positions[:0],
+                body_rotations=it.inputs.body_rotations[:0],
+            )  # fmt: skip
+            it = Item(no_body, it.truth)
+        out.append(it)
+    return out
+
+
 def _hide(items: list[Item], joints: set[str], frames: range) -> list[Item]:
+    """``items`` with the markers of ``joints`` gone (and out of the truth) in ``frames``."""
     out = []
     for f, it in enumerate(items):
         if f in frames:
