@@ -68,6 +68,7 @@ from service.tracking.robust.solver import (
     solve_exclusive,
     solve_subjects,
 )
+from service.tracking.robust.spares import SpareMemory, recognised_spares
 from service.tracking.robust.topology import Topology, build_topology
 from service.tracking.skeleton import Skeleton
 from service.tracking.types import (
@@ -112,6 +113,7 @@ class _Subject:
     # by the re-identification
     coexisted: BoolArray = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
     rivals: dict[int, int] = field(default_factory=dict)  # marker id -> joints it rivalled at start
+    spares: SpareMemory = field(default_factory=SpareMemory)  # where its spare markers sit
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
@@ -306,7 +308,7 @@ class RobustTracker:
         for r in results:
             mark_labeled(labeled, r.marker_index)
         unlabeled = unlabeled_valid(valid, labeled)
-        self._note_coexisting(results, markers, ids, unlabeled)
+        self._note_coexisting(results, markers, ids, unlabeled, t)
         return TrackResult(
             frame=int(frame.frame),
             subjects=results,
@@ -315,7 +317,12 @@ class RobustTracker:
         )
 
     def _note_coexisting(
-        self, results: list[SubjectResult], markers: FloatArray, ids: IntArray, idx: IntArray
+        self,
+        results: list[SubjectResult],
+        markers: FloatArray,
+        ids: IntArray,
+        idx: IntArray,
+        t: float,
     ) -> None:
         """Remember, per subject, which unlabeled marker ids sat near which measured joints.
 
@@ -324,10 +331,14 @@ class RobustTracker:
         it. A returning marker comes back under a new id, so this never blocks re-acquisition.
         ``idx``: the valid markers no subject labeled.
         """
+        p = self.params
         for r in results:
             subj = self._subjects.get(r.body_id)
             if subj is None or not subj.committed:
                 continue
+            trusted = (r.status == _MEASURED) & subj.agree
+            subj.spares.learn(markers, idx, ids, r.positions, trusted, p.bone_floor_rel,
+                              p.bone_floor_mm, p.noise_mm, self._spare_frames(), t)  # fmt: skip
             if idx.shape[0] == 0:
                 subj.coexist_ids = subj.coexist_bits = np.zeros(0, np.int64)
                 continue
@@ -354,6 +365,10 @@ class RobustTracker:
                 subj.coexist_bits,
             )  # fmt: skip
             subj.coexist_ids = ids[idx]
+
+    def _spare_frames(self) -> int:
+        """Frames a distance must be measured to tell whether a spare sits rigidly there."""
+        return max(self.params.commit_frames, round(self.params.spare_learn_s * self.rate))
 
     def _clock(self, frame: FrameInput) -> float:
         """This frame's time (s): the timestamp if sane, else the previous one + a frame."""
@@ -637,6 +652,16 @@ class RobustTracker:
         )  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
+        if any_occluded and subj.spares.refs.shape[0]:
+            # A spare back under a new id is recognised by where it sits, and what its old
+            # id was known not to be holds for the new one.
+            got, bits = recognised_spares(
+                markers, available, ids, subj.coexist_ids, pred, sig, recent, subj.spares.refs,
+                subj.spares.dist, subj.spares.tol, subj.spares.not_bits,
+            )  # fmt: skip
+            if got.shape[0]:
+                subj.coexist_ids = np.concatenate([subj.coexist_ids, ids[got]])
+                subj.coexist_bits = np.concatenate([subj.coexist_bits, bits])
         if any_occluded and subj.coexist_ids.shape[0]:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip

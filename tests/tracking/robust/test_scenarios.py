@@ -436,3 +436,16 @@ def test_real_capture_spares_by_a_hidden_limb_stay_unlabeled(shared_data: Path) 
     robust = _robust_on(shared_data, "cmu_85_12", "both", seed=3, rate=60.0)
     assert robust.ghosts <= 0.15
     assert robust.correct >= 0.98
+
+
+@pytest.mark.slow
+def test_real_capture_a_spare_back_under_a_new_id_is_known_by_where_it_sits(
+    shared_data: Path,
+) -> None:
+    """PiG motion at 60 Hz under occlusion and ghosts, seed 2: the hidden right ankle took a
+    spare of the left shank that had just come back under a new id, for 10 frames (16.7 % of
+    the ghosts labeled, 99.4 % correct). The spare's distances to the joints it is rigid with
+    were learned under its earlier ids (:mod:`spares`): the new id is known as that spare."""
+    robust = _robust_on(shared_data, "btk_pig_motion_flatfoot_full", "both", seed=2, rate=60.0)
+    assert robust.ghosts <= 0.14
+    assert robust.correct >= 0.998

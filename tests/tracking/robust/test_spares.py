@@ -12,6 +12,7 @@ import numpy as np
 from bench.bench_robust import Item, source_items
 from protocol.recording import TruthFrame
 from service.tracking.factory import make_tracker
+from service.tracking.robust.spares import SpareMemory, recognised_spares
 from service.tracking.skeleton import load_skeleton
 
 S19 = load_skeleton("paper-19")
@@ -77,3 +78,101 @@ def test_a_marker_that_lost_the_start_to_a_spare_is_taken_when_the_spare_goes() 
         after = got[back + 2 :]  # from the third frame with the marker back on the joint
         assert after
         assert all(m == own for m in after), (joint, after[:10])
+
+
+# -- the memory of where spare markers sit (``spares.SpareMemory``) ---------------------------
+
+_FLOOR_REL, _FLOOR_MM, _FRAMES = 0.07, 10.0, 5
+_SEGMENT = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -400.0], [80.0, 0.0, -420.0]])  # 3 joints
+_ON_SEGMENT = np.array([40.0, 60.0, -200.0])  # a spare fixed to them
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+def _frame(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Five joints (the first three one rigid segment moved at random, the last two anywhere)
+    and the spare on the segment, mm."""
+    rot, shift = _rotation(rng), rng.uniform(-1000, 1000, 3)
+    joints = np.vstack([_SEGMENT @ rot.T + shift, rng.uniform(-1000, 1000, (2, 3))])
+    return joints, _ON_SEGMENT @ rot.T + shift
+
+
+def _learn(
+    memory: SpareMemory, rng: np.random.Generator, spare_id: int, frames: int,
+    measured: np.ndarray, t0: float = 0.0, rigid: bool = True,
+) -> float:  # fmt: skip
+    """``frames`` frames with the spare unlabeled under ``spare_id``, then one without it."""
+    t = t0
+    for _ in range(frames):
+        joints, spare = _frame(rng)
+        if not rigid:
+            spare = rng.uniform(-1000, 1000, 3)
+        memory.learn(spare[None], np.array([0]), np.array([spare_id]), joints, measured,
+                     _FLOOR_REL, _FLOOR_MM, 2.0, _FRAMES, t)  # fmt: skip
+        t += 0.01
+    joints, _ = _frame(rng)
+    memory.learn(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), joints,
+                 measured, _FLOOR_REL, _FLOOR_MM, 2.0, _FRAMES, t)  # fmt: skip
+    return t
+
+
+def _recognised(memory: SpareMemory, rng: np.random.Generator, shift_mm: float = 0.0,
+                known: tuple[int, ...] = ()) -> dict[int, int]:  # fmt: skip
+    joints, spare = _frame(rng)
+    markers = np.vstack([spare + np.array([shift_mm, 0.0, 0.0]), joints])
+    ids = np.arange(markers.shape[0], dtype=np.int64) + 500
+    got, bits = recognised_spares(
+        markers, np.ones(markers.shape[0], np.bool_), ids, np.array(known, np.int64), joints,
+        np.zeros(joints.shape[0]), np.ones(joints.shape[0], np.bool_), memory.refs,
+        memory.dist, memory.tol, memory.not_bits,
+    )  # fmt: skip
+    return {int(ids[i]): int(b) for i, b in zip(got, bits, strict=True)}
+
+
+def test_a_spare_learned_under_one_id_is_recognised_under_the_next() -> None:
+    rng = np.random.default_rng(1)
+    memory = SpareMemory()
+    measured = np.array([True, True, True, True, False])
+    _learn(memory, rng, 7, 10, measured)
+    assert memory.refs.shape[0] == 1
+    refs = set(memory.refs[0][memory.refs[0] >= 0].tolist())
+    assert refs == {0, 1, 2}  # the segment's joints; joint 3 moved, joint 4 was not measured
+    # Under a new id it inherits what it was not: the joints measured beside it, but not the
+    # segment's own (their markers may sit at the same distances from the others).
+    assert _recognised(memory, rng) == {500: 0b01000}
+    assert _recognised(memory, rng, known=(500,)) == {}  # an id the memory has is not new
+    assert _recognised(memory, rng, shift_mm=60.0) == {}  # away from the spare's place
+
+
+def test_a_spare_seen_again_adds_to_one_template() -> None:
+    rng = np.random.default_rng(2)
+    memory = SpareMemory()
+    t = _learn(memory, rng, 7, 10, np.array([True, True, True, True, False]))
+    _learn(memory, rng, 8, 10, np.array([True, True, True, False, True]), t0=t)
+    assert memory.refs.shape[0] == 1
+    assert int(memory.not_bits[0]) == 0b11000
+
+
+def test_no_template_from_a_marker_that_moves_freely_or_too_briefly_or_got_labeled() -> None:
+    rng = np.random.default_rng(3)
+    measured = np.ones(5, np.bool_)
+    memory = SpareMemory()
+    _learn(memory, rng, 7, 20, measured, rigid=False)
+    _learn(memory, rng, 8, _FRAMES - 1, measured)
+    assert memory.refs.shape[0] == 0
+    still = _frame(rng)
+    for moving in (False, True):
+        # Standing still, every distance is constant: that says nothing about what is rigid.
+        # Moving, but labeled in its last frame (not among the unlabeled): the tracker took it
+        # for a joint.
+        for k in range(10):
+            joints, spare = _frame(rng) if moving else still
+            idx = np.zeros(0, np.int64) if moving and k == 9 else np.array([0])
+            memory.learn(spare[None], idx, np.array([9]), joints, measured, _FLOOR_REL,
+                         _FLOOR_MM, 2.0, _FRAMES, 0.0)  # fmt: skip
+        memory.learn(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), joints,
+                     measured, _FLOOR_REL, _FLOOR_MM, 2.0, _FRAMES, 1.0)  # fmt: skip
+    assert memory.refs.shape[0] == 0
