@@ -7,12 +7,14 @@ so a spare that pops up while a neighbouring joint is occluded looks like that j
 returning marker. But a spare on a segment keeps its distances to the joints of that segment:
 learned under one id (a *template*: up to :data:`REFS` reference joints at rigid distances,
 and the joints measured beside it), it is recognised under the next one by those distances,
-and inherits what the old id said it is not.
+and inherits what the old id said it is not: the joints measured beside it, but for those whose
+own marker sat where the template puts the spare (on its segment, a wrist bar's twin).
 
 Thresholds: a distance is rigid when its spread is within a third of the tolerance a bone of
-that length has (``bone_floor_rel`` + ``bone_floor_mm``, which caps at 3 sigma), and a marker
-fits a template when every reference joint measured last frame (at least two) is within that
-tolerance plus two sigma of its prediction.
+that length has (``bone_floor_rel`` + ``bone_floor_mm``, which caps at 3 sigma), measured while
+the spare moved by three such tolerances (standing still, every distance is constant); a
+marker fits a template when its distance to every reference joint measured last frame (at
+least :data:`MIN_REFS`) is within that tolerance plus two sigma of the joint's prediction.
 """
 
 from __future__ import annotations
@@ -115,13 +117,10 @@ class SpareMemory:
         # must have moved three times the widest band its distances are held to.
         if self.moved[r] <= 3.0 * float(np.max(tols)):
             return
-        # A joint the spare is rigid to is on its segment, and its own marker too may sit at
-        # the template's distances from the others (a wrist bar's two markers): the template
-        # cannot tell them apart, so it says nothing about those joints.
+        # The template says nothing about a joint whose marker, now, sits where it puts the
+        # spare (from the references but that joint): a marker there may be either (a wrist
+        # bar's two markers, at one distance from the elbow and the hand).
         not_bits = int(self.bits[r])
-        for j in cand.tolist():
-            not_bits &= ~(1 << j)
-        # Nor about a joint whose marker, now, sits where the template puts the spare.
         for j in np.flatnonzero(measured).tolist():
             if (not_bits >> j) & 1 and _fits(positions[j], positions, measured, refs, dist,
                                              tols, j):  # fmt: skip

@@ -102,9 +102,10 @@ def _frame(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 def _learn(
     memory: SpareMemory, rng: np.random.Generator, spare_id: int, frames: int,
-    measured: np.ndarray, t0: float = 0.0, rigid: bool = True,
+    measured: np.ndarray, t0: float = 0.0, rigid: bool = True, twin: int | None = None,
 ) -> float:  # fmt: skip
-    """``frames`` frames with the spare unlabeled under ``spare_id``, then one without it."""
+    """``frames`` frames with the spare unlabeled under ``spare_id``, then one without it
+    (where joint ``twin``, if given, sits where the spare would)."""
     t = t0
     for _ in range(frames):
         joints, spare = _frame(rng)
@@ -113,7 +114,9 @@ def _learn(
         memory.learn(spare[None], np.array([0]), np.array([spare_id]), joints, measured,
                      _FLOOR_REL, _FLOOR_MM, 2.0, _FRAMES, t)  # fmt: skip
         t += 0.01
-    joints, _ = _frame(rng)
+    joints, spare = _frame(rng)
+    if twin is not None:
+        joints[twin] = spare
     memory.learn(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), joints,
                  measured, _FLOOR_REL, _FLOOR_MM, 2.0, _FRAMES, t)  # fmt: skip
     return t
@@ -140,11 +143,18 @@ def test_a_spare_learned_under_one_id_is_recognised_under_the_next() -> None:
     assert memory.refs.shape[0] == 1
     refs = set(memory.refs[0][memory.refs[0] >= 0].tolist())
     assert refs == {0, 1, 2}  # the segment's joints; joint 3 moved, joint 4 was not measured
-    # Under a new id it inherits what it was not: the joints measured beside it, but not the
-    # segment's own (their markers may sit at the same distances from the others).
-    assert _recognised(memory, rng) == {500: 0b01000}
+    # Under a new id it inherits what it was not: the joints measured beside it.
+    assert _recognised(memory, rng) == {500: 0b01111}
     assert _recognised(memory, rng, known=(500,)) == {}  # an id the memory has is not new
     assert _recognised(memory, rng, shift_mm=60.0) == {}  # away from the spare's place
+
+
+def test_a_joint_whose_marker_sat_where_the_spare_does_is_not_ruled_out() -> None:
+    """A marker at the template's place may be that joint's own (a wrist bar's twin)."""
+    rng = np.random.default_rng(4)
+    memory = SpareMemory()
+    _learn(memory, rng, 7, 10, np.ones(5, np.bool_), twin=4)
+    assert _recognised(memory, rng) == {500: 0b01111}
 
 
 def test_a_spare_seen_again_adds_to_one_template() -> None:
@@ -153,7 +163,7 @@ def test_a_spare_seen_again_adds_to_one_template() -> None:
     t = _learn(memory, rng, 7, 10, np.array([True, True, True, True, False]))
     _learn(memory, rng, 8, 10, np.array([True, True, True, False, True]), t0=t)
     assert memory.refs.shape[0] == 1
-    assert int(memory.not_bits[0]) == 0b11000
+    assert int(memory.not_bits[0]) == 0b11111
 
 
 def test_no_template_from_a_marker_that_moves_freely_or_too_briefly_or_got_labeled() -> None:
