@@ -149,12 +149,12 @@ def allowed_markers(
     """(J, n): the markers each joint may take, decided *before* its nearest ones are chosen.
 
     Not a marker reserved by another joint (it continues exactly that one joint's DTrack id
-    within twice its gate, unary <= ``reserve_limit``), and for a joint not seen last frame only
-    markers its limb can reach: at most the sum of the bone lengths (+ 3 std each) from its
-    nearest ancestor seen last frame, the head at worst (an occluded foot's gate may have grown
-    to the whole body, but it cannot take a shoulder marker). Ruled out after the choice, such
-    markers filled the
-    slots of a joint whose prediction had drifted (an arm back after 2 s: its four nearest
+    within twice its gate, unary <= ``reserve_limit``), only its own if it has one, and for a
+    joint not seen last frame only markers its limb can reach: at most the sum of the bone
+    lengths (+ 3 std each) from its nearest ancestor seen last frame, the head at worst (an
+    occluded foot's gate may have grown to the whole body, but it cannot take a shoulder
+    marker). Ruled out after the choice, such markers filled the slots of a joint whose
+    prediction had drifted (an arm back after 2 s: its four nearest
     markers were the torso's, and the elbow's own was never a candidate). ``blocked`` (J, n):
     more markers a joint may not take (the tracker's: markers that coexisted with its own).
     """
@@ -197,6 +197,14 @@ def allowed_markers(
                 if np.sqrt(d2) > span:
                     continue
             allowed[j, i] = True
+        # Reservation binds both ways: the joint whose id a marker continues near its
+        # prediction takes that marker or none (CMU 85_02's handspring: a pelvis gave up its
+        # own, 8 mm from the prediction, for a spare 20 cm away that fit the stretched trunk).
+        for i in range(n):
+            if owner[i] == j and allowed[j, i]:
+                allowed[j, :i] = False
+                allowed[j, i + 1 :] = False
+                break
     return allowed
 
 

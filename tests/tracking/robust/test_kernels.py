@@ -178,8 +178,9 @@ def test_no_marker_is_given_to_two_joints(seed: int, n: int) -> None:
 
 
 def test_allowed_markers_matches_a_plain_loop() -> None:
-    """Reservation by another joint's continued id, the reach of a limb from its nearest
-    ancestor seen last frame, availability and the tracker's own exclusions."""
+    """Reservation by a joint's continued id (for it alone, and it alone for it), the reach
+    of a limb from its nearest ancestor seen last frame, availability and the tracker's own
+    exclusions."""
     from service.tracking.robust.candidates import allowed_markers
 
     topo = build_topology(parse_skeleton(SMALL))
@@ -228,6 +229,9 @@ def test_allowed_markers_matches_a_plain_loop() -> None:
                     and not blocked[j, i]
                     and float(np.linalg.norm(markers[i] - pred[k])) <= span
                 )
+            own = [i for i, o in owner.items() if o == j and want[j, i]]
+            if own:  # a joint with a reserved marker takes that one or none
+                want[j] = np.arange(n) == own[0]
         got = allowed_markers(markers, ids, avail, pred, sigma, gate, grown, last, recent, par,
                               bl, bs, cap, bonus, limit, blocked)  # fmt: skip
         np.testing.assert_array_equal(got, want)

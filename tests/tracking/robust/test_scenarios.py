@@ -406,6 +406,12 @@ _REAL_CASES = {
     # end of a bone whose both ends are predicted is the child's.
     "a-marker-at-the-child-end-of-a-predicted-bone-is-the-childs": (
         "cmu_85_12", "occlusion", 1, 8.0, 60.0, 0.99),
+    # CMU 85_02's handspring, ghosts at 60 Hz: the right pelvis gave up its own marker, under
+    # its id and 8 mm from the prediction, for a spare 20 cm away that fit the stretched
+    # trunk's pairs better, for 6 frames twice (99.2 %). A joint takes the marker its id
+    # reserves for it, or none.
+    "a-joint-keeps-the-marker-its-id-reserves-for-it": (
+        "cmu_85_02", "ghosts", 1, 6.8, 60.0, 0.998),
 }  # fmt: skip
 
 
