@@ -409,7 +409,7 @@ def tracking_problem(
     skip_sig = length_sigma(skip_len, skip_var, skip_count, skip_flex, floor_rel, floor_mm,
                             guess_rel, guess_mm, cap)  # fmt: skip
     skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, grandparents, skip_len,
-                  skip_sig, skip_count > 0, noise_mm, dangle, cap)  # fmt: skip
+                  skip_sig, skip_len > 0, noise_mm, dangle, cap)  # fmt: skip
     occluded = False
     untracked = False
     for j in range(seen_t.shape[0]):

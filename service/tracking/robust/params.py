@@ -62,7 +62,6 @@ class Params:
     commit_frames: int = 3  # same solution this many frames before committing / re-identifying
     reid_margin: float = 3.0  # "clearly better": by more than this much cost
     reid_same_joints: bool = False  # re-identify only by permuting markers among seen joints
-    spare_learn_s: float = 0.1  # a spare marker's place on the body is learned over this long
     learn_window_s: float = 2.0  # memory of the online bone / noise estimates
     lost_after_s: float = 1.0  # nothing seen this long: start over
 

@@ -68,7 +68,6 @@ from service.tracking.robust.solver import (
     solve_exclusive,
     solve_subjects,
 )
-from service.tracking.robust.spares import SpareMemory, recognised_spares
 from service.tracking.robust.topology import Topology, build_topology
 from service.tracking.skeleton import Skeleton
 from service.tracking.types import (
@@ -113,7 +112,6 @@ class _Subject:
     # by the re-identification
     coexisted: BoolArray = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
     rivals: dict[int, int] = field(default_factory=dict)  # marker id -> joints it rivalled at start
-    spares: SpareMemory = field(default_factory=SpareMemory)  # where its spare markers sit
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
     coasting: bool = False  # head body missing this frame, predicted
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
@@ -308,7 +306,7 @@ class RobustTracker:
         for r in results:
             mark_labeled(labeled, r.marker_index)
         unlabeled = unlabeled_valid(valid, labeled)
-        self._note_coexisting(results, markers, ids, unlabeled, t)
+        self._note_coexisting(results, markers, ids, unlabeled)
         return TrackResult(
             frame=int(frame.frame),
             subjects=results,
@@ -317,12 +315,7 @@ class RobustTracker:
         )
 
     def _note_coexisting(
-        self,
-        results: list[SubjectResult],
-        markers: FloatArray,
-        ids: IntArray,
-        idx: IntArray,
-        t: float,
+        self, results: list[SubjectResult], markers: FloatArray, ids: IntArray, idx: IntArray
     ) -> None:
         """Remember, per subject, which unlabeled marker ids sat near which measured joints.
 
@@ -331,14 +324,10 @@ class RobustTracker:
         it. A returning marker comes back under a new id, so this never blocks re-acquisition.
         ``idx``: the valid markers no subject labeled.
         """
-        p = self.params
         for r in results:
             subj = self._subjects.get(r.body_id)
             if subj is None or not subj.committed:
                 continue
-            trusted = (r.status == _MEASURED) & subj.agree
-            subj.spares.learn(markers, idx, ids, r.positions, trusted, p.bone_floor_rel,
-                              p.bone_floor_mm, p.noise_mm, self._spare_frames(), t)  # fmt: skip
             if idx.shape[0] == 0:
                 subj.coexist_ids = subj.coexist_bits = np.zeros(0, np.int64)
                 continue
@@ -365,10 +354,6 @@ class RobustTracker:
                 subj.coexist_bits,
             )  # fmt: skip
             subj.coexist_ids = ids[idx]
-
-    def _spare_frames(self) -> int:
-        """Frames a distance must be measured to tell whether a spare sits rigidly there."""
-        return max(self.params.commit_frames, round(self.params.spare_learn_s * self.rate))
 
     def _clock(self, frame: FrameInput) -> float:
         """This frame's time (s): the timestamp if sane, else the previous one + a frame."""
@@ -638,11 +623,17 @@ class RobustTracker:
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
         m, tp, sk = subj.motion, self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
+        # A grandparent distance never measured: within the triangle the two bones make
+        # (|a - b| to a + b about max(a, b), tolerance min(a, b)).
+        par = np.maximum(tp.parents, 0)
+        guessed = (sk.count <= 0) & (self._gp > 0)
+        skip_mean = np.where(guessed, np.maximum(bl, bl[par]), sk.mean)
+        skip_var = np.where(guessed, (np.minimum(bl, bl[par]) / 3.0) ** 2, sk.var)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
                 markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
                 m.offset, m.known, m.t, m.last_id, head_pos, head_rot, head_sig, tp.parents,
-                tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
+                tp.child_start, tp.child_list, self._gp, rch, bl, bs, skip_mean, skip_var, sk.count,
                 sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
                 p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
@@ -652,16 +643,6 @@ class RobustTracker:
         )  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
-        if any_occluded and subj.spares.refs.shape[0]:
-            # A spare back under a new id is recognised by where it sits, and what its old
-            # id was known not to be holds for the new one.
-            got, bits = recognised_spares(
-                markers, available, ids, subj.coexist_ids, pred, sig, recent, subj.spares.refs,
-                subj.spares.dist, subj.spares.tol, subj.spares.not_bits,
-            )  # fmt: skip
-            if got.shape[0]:
-                subj.coexist_ids = np.concatenate([subj.coexist_ids, ids[got]])
-                subj.coexist_bits = np.concatenate([subj.coexist_bits, bits])
         if any_occluded and subj.coexist_ids.shape[0]:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip

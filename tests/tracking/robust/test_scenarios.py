@@ -271,6 +271,19 @@ def test_a_marker_back_while_its_parent_stays_hidden_is_taken(
     assert robust.longest_wrong <= 3
 
 
+def test_a_leaf_never_seen_is_taken_while_its_parent_stays_hidden() -> None:
+    """Ankle and foot hidden from the start; the foot comes back at 1 s, the ankle at 2.5 s.
+    No grandparent distance was ever measured, but the foot marker lies within the triangle
+    the shank and the foot make from the knee (PiG motion: a foot never seen took exactly what
+    "not seen" costs, and waited 0.5 s for its ankle)."""
+    items, rate = _synth("walk", 4.0)
+    items = _hide(items, {"l_ankle"}, range(int(2.5 * rate)))
+    items = _hide(items, {"l_foot"}, range(int(1.0 * rate)))
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.995
+    assert robust.longest_wrong <= 3
+
+
 @pytest.mark.slow
 def test_a_joint_holding_a_wrong_marker_does_not_bar_its_own(shared_data: Path) -> None:
     """HDM05, occlusion seed 3: the wrist takes the hand's marker for 0.4 s; the unlabeled
@@ -442,16 +455,3 @@ def test_real_capture_spares_by_a_hidden_limb_stay_unlabeled(shared_data: Path) 
     robust = _robust_on(shared_data, "cmu_85_12", "both", seed=3, rate=60.0)
     assert robust.ghosts <= 0.15
     assert robust.correct >= 0.98
-
-
-@pytest.mark.slow
-def test_real_capture_a_spare_back_under_a_new_id_is_known_by_where_it_sits(
-    shared_data: Path,
-) -> None:
-    """PiG motion at 60 Hz under occlusion and ghosts, seed 2: the hidden right ankle took a
-    spare of the left shank that had just come back under a new id, for 10 frames (16.7 % of
-    the ghosts labeled, 99.4 % correct). The spare's distances to the joints it is rigid with
-    were learned under its earlier ids (:mod:`spares`): the new id is known as that spare."""
-    robust = _robust_on(shared_data, "btk_pig_motion_flatfoot_full", "both", seed=2, rate=60.0)
-    assert robust.ghosts <= 0.14
-    assert robust.correct >= 0.998
