@@ -406,6 +406,15 @@ def tracking_problem(
         miss_cost, unary_cap, id_bonus, kmax, reserve_limit, keep_iterations, head_pos, head_sig,
         noise_mm, blocked,
     )  # fmt: skip
+    # A grandparent distance never measured: within the triangle the two bones make (|a - b|
+    # to a + b, about max(a, b), tolerance min(a, b)).
+    skip_len = skip_len.copy()
+    skip_var = skip_var.copy()
+    for j in range(1, skip_len.shape[0]):
+        q = parents[j]
+        if skip_count[j] <= 0 and grandparents[j] > 0 and q > 0:
+            skip_len[j] = max(bone_len[j], bone_len[q])
+            skip_var[j] = (min(bone_len[j], bone_len[q]) / 3.0) ** 2
     skip_sig = length_sigma(skip_len, skip_var, skip_count, skip_flex, floor_rel, floor_mm,
                             guess_rel, guess_mm, cap)  # fmt: skip
     skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, grandparents, skip_len,

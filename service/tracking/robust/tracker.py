@@ -623,17 +623,11 @@ class RobustTracker:
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
         m, tp, sk = subj.motion, self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
-        # A grandparent distance never measured: within the triangle the two bones make
-        # (|a - b| to a + b about max(a, b), tolerance min(a, b)).
-        par = np.maximum(tp.parents, 0)
-        guessed = (sk.count <= 0) & (self._gp > 0)
-        skip_mean = np.where(guessed, np.maximum(bl, bl[par]), sk.mean)
-        skip_var = np.where(guessed, (np.minimum(bl, bl[par]) / 3.0) ** 2, sk.var)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
                 markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
                 m.offset, m.known, m.t, m.last_id, head_pos, head_rot, head_sig, tp.parents,
-                tp.child_start, tp.child_list, self._gp, rch, bl, bs, skip_mean, skip_var, sk.count,
+                tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
                 sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
                 p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
