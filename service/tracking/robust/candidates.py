@@ -391,7 +391,8 @@ def tracking_problem(
 ]:
     """A tracked subject's problem in one call: the prediction
     (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`) and
-    the grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma).
+    the grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma; a
+    length never measured guessed from the two bones' triangle).
 
     Returns cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
     (J,), whether a joint measured before is occluded now, and whether a joint has no track
