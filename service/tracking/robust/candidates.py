@@ -154,9 +154,9 @@ def allowed_markers(
     lengths (+ 3 std each) from its nearest ancestor seen last frame, the head at worst (an
     occluded foot's gate may have grown to the whole body, but it cannot take a shoulder
     marker). Ruled out after the choice, such markers filled the slots of a joint whose
-    prediction had drifted (an arm back after 2 s: its four nearest
-    markers were the torso's, and the elbow's own was never a candidate). ``blocked`` (J, n):
-    more markers a joint may not take (the tracker's: markers that coexisted with its own).
+    prediction had drifted (an arm back after 2 s: its four nearest markers were the torso's,
+    and the elbow's own was never a candidate). ``blocked`` (J, n): more markers a joint may
+    not take (the tracker's: markers that coexisted with its own).
     """
     n = markers.shape[0]
     nj = pred.shape[0]
@@ -319,8 +319,9 @@ def skip_evidence(
     "not seen" costs (the grown prediction term at its cap plus one dangling bone): a foot
     marker back at its prediction while the ankle stays hidden was never taken. Its distance
     to the grandparent (seen last frame, away from the head: the neck bends) against the
-    learned grandparent distance replaces the dangle: ``unary += pair cost - dangle``, so a
-    marker that fits gains up to the dangle and one that does not pays up to the cap.
+    grandparent distance (``skip_len``: learned, or guessed where never measured) replaces the
+    dangle: ``unary += pair cost - dangle``, so a marker that fits gains up to the dangle and
+    one that does not pays up to the cap. ``skip_known``: joints that have such a distance.
     """
     nj, k1 = cidx.shape
     for j in range(1, nj):

@@ -14,6 +14,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.reid import id_bits
 from service.tracking.robust.solver import labeling_cost
 
 FloatArray = NDArray[np.float64]
@@ -108,13 +109,7 @@ def coexisting_bits(
                 d2 += e * e
             if np.sqrt(d2) < bone_len[j] and prev_id[j] != mid:
                 b |= 1 << j
-        for r in range(exempt_ids.shape[0]):
-            if exempt_ids[r] == mid:
-                b &= ~exempt_bits[r]
-        for r in range(old_ids.shape[0]):
-            if old_ids[r] == mid:
-                b |= old_bits[r]
-        out[k] = b
+        out[k] = (b & ~id_bits(mid, exempt_ids, exempt_bits)) | id_bits(mid, old_ids, old_bits)
     return out
 
 

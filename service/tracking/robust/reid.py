@@ -159,6 +159,16 @@ def any_returning(labels: IntArray, seen_t: NDArray[np.float64], t_prev: float) 
 
 
 @numba.njit(cache=True)
+def id_bits(mid: int, table_ids: IntArray, table_bits: IntArray) -> int:
+    """The joint bitmask a table of marker ids gives ``mid`` (0 if absent; rows OR'ed)."""
+    b = 0
+    for r in range(table_ids.shape[0]):
+        if table_ids[r] == mid:
+            b |= table_bits[r]
+    return b
+
+
+@numba.njit(cache=True)
 def takes_coexisting(proposed: IntArray, tracked: IntArray, coexisted: NDArray[np.bool_]) -> bool:
     """Does ``proposed`` (J,) give some joint a new marker that ``coexisted`` (J, n) rules out
     for it (a marker in view beside the joint's own, :meth:`RobustTracker._coexisted`)?"""
@@ -188,8 +198,7 @@ def replacement_joints(
         clash = False
         for k in range(nj):
             clash = clash or tracked[k] == x or free_[k] == y
-        for r in range(coexist_ids.shape[0]):
-            clash = clash or (coexist_ids[r] == ids[x] and (coexist_bits[r] >> j) & 1 == 1)
+        clash = clash or (id_bits(ids[x], coexist_ids, coexist_bits) >> j) & 1 == 1
         if not clash:
             out[m] = j
             m += 1
