@@ -133,6 +133,14 @@ class LengthModel:
         self.mean[rest] = ref[rest] * scale
         self.var[rest] = (spread * self.mean[rest] / 3.0) ** 2
 
+    def forget(self, mask: NDArray[np.bool_]) -> None:
+        """The lengths at ``mask`` (m,) back to never measured (mean 0: no guess; a bone's
+        guess is then :meth:`fill_unmeasured`'s)."""
+        self._sigma = None
+        self.mean[mask] = 0.0
+        self.var[mask] = 0.0
+        self.count[mask] = 0.0
+
     def learn(self, measured: FloatArray, params: Params, rate_hz: float) -> None:
         """Running mean/variance update with the lengths of this frame (NaN: not measured).
 

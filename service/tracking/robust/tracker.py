@@ -132,6 +132,9 @@ class _Subject:
     anchor_state: FloatArray = field(default_factory=lambda: np.full((2, 3), np.nan))  # head
     # position (mm) and velocity (mm/s) at ``anchor_t``: what an uncarried head coasts from
     last_seen_any: float = -math.inf
+    start_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) DTrack
+    # id each joint took at the start (-1: none, or its lengths forgotten)
+    commit_t: float = -math.inf
 
 
 def at_child_end(
@@ -755,6 +758,8 @@ class RobustTracker:
     ) -> tuple[SubjectResult, int]:
         p = self.params
         reinit = 0
+        if subj.start_ids.shape[0] and t - subj.commit_t <= p.lost_after_s:
+            self._forget_vanished_start(subj, ids[available])
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
         fidx, new_differs = self._reid_labeling(subj, markers, available, midx, head_pos,
@@ -1002,6 +1007,9 @@ class RobustTracker:
         conf = np.where(seen, 0.3, 0.0) if valid else np.zeros(nj)
         if valid and subj.stable >= p.commit_frames:
             self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
+            subj.start_ids = np.where(midx >= 0, ids[np.maximum(midx, 0)], -1)
+            subj.start_ids[0] = -1
+            subj.commit_t = t
             rivals = self._start_rivals(prob, midx)
             subj.rivals = {int(ids[i]): b for i, b in rivals.items()}
             conf = np.where(seen, 0.6, 0.0)
@@ -1142,6 +1150,41 @@ class RobustTracker:
         subj.agree_n = np.where(seen, self.params.commit_frames, 0).astype(np.int64)
         subj.committed = True
         subj.last_seen_any = t
+
+    def _forget_vanished_start(self, subj: _Subject, present: IntArray) -> None:
+        """Within ``lost_after_s`` of the commit: a joint whose start marker has vanished while
+        a start rival of it (:meth:`_start_rivals`) is still in view forgets the lengths that
+        marker taught (its bone, its children's, the grandparent distances through it).
+
+        The start could not tell the two apart, and a marker gone so soon is more likely a
+        passing spare than the joint's own: HDM05's start took a spare 10 cm from the left
+        toe marker for the foot, and the foot length it taught kept the real marker out for a
+        second after the spare went. The forgotten bones fall back to the twin's length (or
+        the scaled reference) until measured again. A start marker gone with no rival in view
+        (an occlusion) keeps what it taught: forgetting then lost up to 3.6 points on CMU and
+        PiG occlusion rows.
+        """
+        gone = (subj.start_ids >= 0) & ~np.isin(subj.start_ids, present)
+        if not gone.any():
+            return
+        here = set(present.tolist())
+        rival_bits = 0
+        for rid, bits in subj.rivals.items():
+            if rid in here:
+                rival_bits |= bits
+        gone &= (self._bits & rival_bits) != 0
+        if not gone.any():
+            return
+        par = np.maximum(self.topo.parents, 0)
+        bone = gone | gone[par]
+        bone[0] = False
+        lo, hi = self.params.prior_range
+        subj.bones.forget(bone)
+        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
+        skip = bone | gone[np.maximum(self._gp, 0)]
+        skip[0] = False
+        subj.skips.forget(skip)
+        subj.start_ids = np.where(gone, -1, subj.start_ids)
 
     def _held(self, frame: FrameInput) -> TrackResult:
         """A frame without a usable marker (all occluded, or a datagram cut before its

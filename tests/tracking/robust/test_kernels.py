@@ -383,6 +383,26 @@ def test_lengths_unmeasured_at_commit_come_from_the_twin_or_the_subjects_scale()
     np.testing.assert_allclose(model.var, [0.0, 0.0, 0.0, 0.0, (0.5 * 90.0 / 3.0) ** 2])
 
 
+def test_forgotten_lengths_are_guessed_again_and_relearned_from_their_next_measurement() -> None:
+    from service.tracking.robust.bones import LengthModel
+    from service.tracking.robust.params import Params
+
+    ref = np.array([0.0, 300.0, 300.0, 400.0, 100.0])
+    mirror = np.array([0, 2, 1, 3, 4])
+    model = LengthModel.from_reference(ref)
+    model.commit(np.array([np.nan, 270.0, 250.0, 360.0, 60.0]))
+    model.forget(np.array([False, False, True, False, True]))
+    np.testing.assert_array_equal(model.count, [0, 1, 0, 1, 0])
+    np.testing.assert_array_equal(model.mean[[2, 4]], [0.0, 0.0])
+    model.fill_unmeasured(ref, mirror, spread=0.5)
+    # the twin's length for the twin bone, the subject's scale (0.9) for the other
+    np.testing.assert_allclose(model.mean, [0.0, 270.0, 270.0, 360.0, 90.0])
+    # the first measurement after forgetting replaces the guess within its tolerance
+    model.learn(np.array([np.nan, np.nan, 255.0, np.nan, np.nan]), Params(), 100.0)
+    assert model.mean[2] == pytest.approx(255.0)
+    assert model.count[2] == 1
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
     """The fused bookkeeping pass against the former sequence of numpy steps and kernels."""

@@ -425,6 +425,12 @@ _REAL_CASES = {
     # reserves for it, or none.
     "a-joint-keeps-the-marker-its-id-reserves-for-it": (
         "cmu_85_02", "ghosts", 1, 6.8, 60.0, 0.998),
+    # HDM05, ghosts at 60 Hz: the start took a spare 10 cm from the left toe marker for the
+    # foot (the toe marker was its rival); the spare went after 0.2 s, but the foot length it
+    # had taught kept the toe marker unlabeled for another 0.8 s (99.2 %). A start marker gone
+    # while a rival of it is in view forgets what it taught.
+    "a-start-marker-gone-beside-its-rival-forgets-its-lengths": (
+        "hdm05_bd_05-01_01", "ghosts", 2, 8.0, 60.0, 0.995),
 }  # fmt: skip
 
 
