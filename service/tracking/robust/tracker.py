@@ -1158,11 +1158,11 @@ class RobustTracker:
 
         The start could not tell the two apart, and a marker gone so soon is more likely a
         passing spare than the joint's own: HDM05's start took a spare 10 cm from the left
-        toe marker for the foot, and the foot length it taught kept the real marker out for a
-        second after the spare went. The forgotten bones fall back to the twin's length (or
-        the scaled reference) until measured again. A start marker gone with no rival in view
-        (an occlusion) keeps what it taught: forgetting then lost up to 3.6 points on CMU and
-        PiG occlusion rows.
+        toe marker for the foot, and the foot length it taught kept the real marker out for
+        0.8 s after the spare went. The forgotten bones fall back to the twin's length (or the
+        scaled reference) until measured again. A start marker gone with no rival in view (an
+        occlusion) keeps what it taught: forgetting then lost up to 5 points on the CMU and PiG
+        occlusion / both rows.
         """
         gone = (subj.start_ids >= 0) & ~np.isin(subj.start_ids, present)
         if not gone.any():
