@@ -1113,8 +1113,7 @@ class RobustTracker:
     ) -> None:
         m = subj.motion
         subj.bones.commit(lengths)
-        lo, hi = self.params.prior_range
-        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
+        self._guess_unmeasured_bones(subj)
         t_ = self.topo
         pb = seen[t_.pair_a] & seen[t_.pair_b]
         subj.skips.commit(skip_lengths(pos, seen, self._gp, self._joint_idx, t_.parents))
@@ -1151,6 +1150,12 @@ class RobustTracker:
         subj.committed = True
         subj.last_seen_any = t
 
+    def _guess_unmeasured_bones(self, subj: _Subject) -> None:
+        """Bones not measured: the twin's length, else the reference scaled to the subject with
+        the anthropometric range as its spread (:meth:`LengthModel.fill_unmeasured`)."""
+        lo, hi = self.params.prior_range
+        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
+
     def _forget_vanished_start(self, subj: _Subject, present: IntArray) -> None:
         """Within ``lost_after_s`` of the commit: a joint whose start marker has vanished while
         a start rival of it (:meth:`_start_rivals`) is still in view forgets the lengths that
@@ -1178,9 +1183,8 @@ class RobustTracker:
         par = np.maximum(self.topo.parents, 0)
         bone = gone | gone[par]
         bone[0] = False
-        lo, hi = self.params.prior_range
         subj.bones.forget(bone)
-        subj.bones.fill_unmeasured(self._bone_ref, self.topo.mirror, max(1.0 - lo, hi - 1.0))
+        self._guess_unmeasured_bones(subj)
         skip = bone | gone[np.maximum(self._gp, 0)]
         skip[0] = False
         subj.skips.forget(skip)
