@@ -35,6 +35,7 @@ def take_labeling(
     sig: FloatArray,
     head_pos: FloatArray,
     head_rot: FloatArray,
+    yaw: FloatArray,
     agree: BoolArray,
     t: float,
     parents: IntArray,
@@ -110,7 +111,7 @@ def take_labeling(
             meas[j, :] = pred[j]
             mid[j] = -1
     pos = np.empty((nj, 3))
-    update_motion(t, t_prev, meas, seen, mid, pred, head_rot, parents, damping_s, motion_alpha,
+    update_motion(t, t_prev, meas, seen, mid, pred, head_rot, yaw, parents, damping_s, motion_alpha,
                   pos, vel, seen_pos, seen_t, innov, offset, known, last_id)  # fmt: skip
     keep_bones(pos, seen, parents, child_start, child_list, bone_mean, keep_iterations)
     # Lengths learn only from joints the state-free solve labels the same way (and the head).

@@ -352,6 +352,7 @@ def tracking_problem(
     last_ids: IntArray,
     head_pos: FloatArray,
     head_rot: FloatArray,
+    yaw: FloatArray,
     head_sig: float,
     parents: IntArray,
     child_start: IntArray,
@@ -400,7 +401,7 @@ def tracking_problem(
     (``seen_t`` before ``untracked_before``).
     """
     pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known, head_pos,
-                                     head_rot, parents, reach, damping_s, long_gap_s, sig0,
+                                     head_rot, yaw, parents, reach, damping_s, long_gap_s, sig0,
                                      speed_typ, dt_frame, noise_mm)  # fmt: skip
     cidx, cpos, csig, unary, recent = tracking_candidates(
         markers, marker_ids, available, pred, sig, base, seen_t, t_prev, last_ids, parents,

@@ -2,10 +2,13 @@
 
 Theory of operation: every joint keeps its last measured position and time, a velocity, the
 measured noise of its one-frame prediction (running mean of squared innovations) and its offset
-from its parent expressed in the head body's frame. A joint seen last frame is predicted at
-constant velocity. An occluded joint's velocity decays (``damping_s``); after ``long_gap_s`` it is
-predicted from its parent's prediction plus the remembered head-frame offset, which keeps an
-occluded arm with the body when the person turns or walks. The prediction's std grows with the
+from its parent: a torso joint's (a child of the head) in the head body's frame, every other
+joint's in the head's yaw frame (its heading on the floor). A joint seen last frame is predicted
+at constant velocity. An occluded joint's velocity decays (``damping_s``); after ``long_gap_s`` it
+is predicted from its parent's prediction plus the remembered offset, which keeps an occluded arm
+with the body when the person turns or walks. Limbs keep their heading and gravity, not the
+head's pitch and roll: in the head's frame a person looking down into a squat swung a hidden leg
+with the nod, and put its planted ankle 0.7 m off (CMU 85_12). The prediction's std grows with the
 time unseen (``speed_typ_mm_s``) up to the joint's reach from the torso. Finally predicted
 joints are moved onto their bone lengths (:func:`keep_bones`), so reported positions stay
 plausible.
@@ -99,6 +102,7 @@ class MotionModel:
         t: float,
         head_pos: FloatArray,
         head_rot: FloatArray,
+        yaw: FloatArray,
         topo: Topology,
         params: Params,
         dt_frame: float,
@@ -107,7 +111,8 @@ class MotionModel:
         """Predicted positions (J, 3) mm, their std (J,) mm and the std of a joint seen last
         frame (J,) mm (the measured one-frame prediction noise) at time ``t`` (s).
 
-        head_pos (3,) and head_rot (3, 3) are this frame's head body (room = R @ body + pos).
+        head_pos (3,) and head_rot (3, 3) are this frame's head body (room = R @ body + pos),
+        yaw (3, 3) its yaw frame.
         reach (J,) mm bounds the std: the joint's distance along the tree from the head.
         """
         sig0 = params.prediction_sigma0(dt_frame)
@@ -116,7 +121,7 @@ class MotionModel:
         noise: FloatArray
         pred, sigma, noise = predict_joints(
             float(t), self.seen_pos, self.seen_t, self.vel, self.innov, self.offset, self.known,
-            head_pos, head_rot, topo.parents, reach, float(params.damping_s),
+            head_pos, head_rot, yaw, topo.parents, reach, float(params.damping_s),
             float(params.long_gap_s), float(sig0), float(params.speed_typ_mm_s),
             float(dt_frame), float(params.noise_mm),
         )  # fmt: skip
@@ -130,17 +135,19 @@ class MotionModel:
         ids: IntArray,
         pred: FloatArray,
         head_rot: FloatArray,
+        yaw: FloatArray,
         topo: Topology,
         params: Params,
         alpha: float,
     ) -> None:
-        """Take this frame's labeling: measured (J, 3) mm where ``seen``, ids (J,) (-1 unseen).
+        """Take this frame's labeling: measured (J, 3) mm where ``seen``, ids (J,) (-1 unseen);
+        head_rot (3, 3) the head body, yaw (3, 3) its yaw frame (:func:`init.yaw_frame`).
 
         One compiled pass (:func:`update_motion`); ``pos`` becomes a new array.
         """
         self.pos = np.empty_like(self.pos)
         update_motion(
-            float(t), float(self.t), measured, seen, ids, pred, head_rot, topo.parents,
+            float(t), float(self.t), measured, seen, ids, pred, head_rot, yaw, topo.parents,
             float(params.damping_s), float(alpha), self.pos, self.vel, self.seen_pos,
             self.seen_t, self.innov, self.offset, self.known, self.last_id,
         )  # fmt: skip
@@ -156,6 +163,7 @@ def update_motion(
     ids: IntArray,
     pred: FloatArray,
     head_rot: FloatArray,
+    yaw: FloatArray,
     parents: IntArray,
     damping_s: float,
     alpha: float,
@@ -173,8 +181,9 @@ def update_motion(
     A joint seen now and at the previous frame (gap < 2.5 frame steps) updates its prediction
     noise (running mean of the squared innovation per axis, weight ``alpha``) and its velocity
     (half the new finite difference); a joint seen again after a gap restarts at zero velocity;
-    an unseen joint's velocity decays with ``damping_s``. Offsets to the parent (head frame,
-    room = R @ body) are blended 0.3 towards each measurement with both ends seen.
+    an unseen joint's velocity decays with ``damping_s``. Offsets to the parent (a torso joint's
+    in the head frame, room = R @ body; the others' in the yaw frame) are blended 0.3 towards
+    each measurement with both ends seen.
     """
     nj = parents.shape[0]
     step = max(t - t_prev, 1e-6)
@@ -212,10 +221,11 @@ def update_motion(
         if p < 0 or not (seen[j] and seen[p]):
             continue
         w = 0.3 if known[j] else 1.0
+        rot = head_rot if p == 0 else yaw
         for c in range(3):
             rel = 0.0
             for r in range(3):
-                rel += (measured[j, r] - measured[p, r]) * head_rot[r, c]
+                rel += (measured[j, r] - measured[p, r]) * rot[r, c]
             offset[j, c] = (1.0 - w) * offset[j, c] + w * rel
         known[j] = True
 
@@ -231,6 +241,7 @@ def predict_joints(
     known: BoolArray,
     head_pos: FloatArray,
     head_rot: FloatArray,
+    yaw: FloatArray,
     parents: IntArray,
     reach: FloatArray,
     damping_s: float,
@@ -252,10 +263,11 @@ def predict_joints(
             pred[j, :] = head_pos
         elif gap > long_gap_s and known[j]:
             p = parents[j]
+            rot = head_rot if p == 0 else yaw
             for c in range(3):
                 rel = 0.0
                 for r in range(3):
-                    rel += head_rot[c, r] * offset[j, r]
+                    rel += rot[c, r] * offset[j, r]
                 pred[j, c] = pred[p, c] + rel
         else:
             for c in range(3):

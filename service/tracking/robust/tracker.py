@@ -467,6 +467,11 @@ class RobustTracker:
         self._restarts += 1
         return fresh
 
+    def _yaw(self, head_rot: FloatArray) -> FloatArray:
+        """The head's yaw frame: the frame of the limbs' remembered offsets."""
+        yaw: FloatArray = free.yaw_frame(head_rot, self.skeleton.head_axes)
+        return yaw
+
     def _axis(self, rot: FloatArray) -> FloatArray:
         right: FloatArray = rot @ self.skeleton.head_axes[0]
         return right
@@ -629,7 +634,8 @@ class RobustTracker:
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
                 markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
-                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, head_sig, tp.parents,
+                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, self._yaw(head_rot),
+                head_sig, tp.parents,
                 tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
                 sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
@@ -828,7 +834,8 @@ class RobustTracker:
         alpha = self._alpha[1]
         pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
             take_labeling(
-                midx, markers, ids, pred, sig, head_pos, head_rot, agree, t, tp.parents,
+                midx, markers, ids, pred, sig, head_pos, head_rot, self._yaw(head_rot), agree, t,
+                tp.parents,
                 tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
                 self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known,
                 m.last_id, bn.mean, bn.var, bn.count, bn.flex, pr.mean, pr.var, pr.count,
@@ -1130,7 +1137,10 @@ class RobustTracker:
         par = np.maximum(t_.parents, 0)
         both = seen & seen[par]
         both[0] = False
-        m.offset[both] = (pos[both] - pos[par[both]]) @ head_rot
+        # Offsets in the frames the prediction keeps them in (:mod:`prediction`): a torso
+        # joint's in the head's, the others' in its yaw frame.
+        frame = np.where((par == 0)[:, None, None], head_rot, self._yaw(head_rot))
+        m.offset[both] = np.einsum("jr,jrc->jc", pos[both] - pos[par[both]], frame[both])
         m.known[both] = True
         # Joints unseen at the start: the start pose's bone (mean pose, in the frame the start
         # was solved in) as their offset, so that they are predicted where their limb hangs
@@ -1138,7 +1148,7 @@ class RobustTracker:
         guess = ~both
         guess[0] = False
         bone = (subj.pose - subj.pose[par]) @ subj.start_frame.T  # room
-        m.offset[guess] = bone[guess] @ head_rot
+        m.offset[guess] = np.einsum("jr,jrc->jc", bone[guess], frame[guess])
         m.known[guess] = True
         m.t = t
         subj.streak = np.where(seen, self.params.commit_frames, 0)

@@ -271,7 +271,9 @@ def test_an_occluded_joint_pays_its_growth_in_the_dimensions_no_seen_neighbour_p
     assert unary[j, 1] == pytest.approx(dims, abs=1e-9)
 
 
-def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents, damping, alpha):
+def _motion_update_reference(
+    m, t, measured, seen, ids, pred, head_rot, yaw, parents, damping, alpha
+):
     """The numpy version MotionModel.update had before it became one compiled pass (with the
     fast attack of the noise since)."""
     gap = t - m.seen_t
@@ -293,7 +295,9 @@ def _motion_update_reference(m, t, measured, seen, ids, pred, head_rot, parents,
     both = seen & seen[np.maximum(parents, 0)]
     both[0] = False
     if both.any():
-        rel = (measured[both] - measured[parents[both]]) @ head_rot
+        # a torso joint's offset in the head frame, the others' in the yaw frame
+        frame = np.where((parents[both] == 0)[:, None, None], head_rot, yaw)
+        rel = np.einsum("jr,jrc->jc", measured[both] - measured[parents[both]], frame)
         w = np.where(m.known[both], 0.3, 1.0)[:, None]
         m.offset[both] = (1 - w) * m.offset[both] + w * rel
         m.known[both] = True
@@ -322,11 +326,49 @@ def test_motion_update_matches_reference(seed: int) -> None:
         ids = np.where(seen, rng.integers(0, 5, nj), -1).astype(np.int64)
         pred = rng.normal(0, 300, (nj, 3))
         rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
-        a.update(t, measured, seen, ids, pred, rot, topo, params, 0.1)
-        _motion_update_reference(b, t, measured, seen, ids, pred, rot, topo.parents,
+        yaw = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        a.update(t, measured, seen, ids, pred, rot, yaw, topo, params, 0.1)
+        _motion_update_reference(b, t, measured, seen, ids, pred, rot, yaw, topo.parents,
                                  params.damping_s, 0.1)  # fmt: skip
         for name in ("pos", "vel", "seen_pos", "seen_t", "innov", "offset", "known", "last_id"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def _rot_x(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array(
+        [[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]]
+    )
+
+
+def test_a_hidden_limb_keeps_its_heading_when_the_head_nods() -> None:
+    """Long hidden, an elbow is predicted from its shoulder by the offset last measured: the
+    head's nod (30 degrees about its right axis, the yaw frame unchanged) must not swing it,
+    while the shoulder, a child of the head, follows the head's frame."""
+    from service.tracking.robust.init import yaw_frame
+    from service.tracking.robust.params import Params
+    from service.tracking.robust.prediction import MotionModel
+
+    topo = build_topology(parse_skeleton(SMALL))
+    params = Params()
+    axes = np.eye(3)  # body axes: right x, forward y, up z
+    upright = np.eye(3)
+    m = MotionModel.empty(topo.n_joints)
+    head = np.array([0.0, 0.0, 1700.0])
+    measured = np.array([head, [-180.0, 0, 1450], [-200.0, 0, 1150], [180.0, 0, 1450],
+                         [200.0, 0, 1150]])  # fmt: skip
+    seen = np.ones(topo.n_joints, np.bool_)
+    ids = np.arange(topo.n_joints, dtype=np.int64)
+    m.update(0.0, measured, seen, ids, measured, upright, yaw_frame(upright, axes), topo, params,
+             0.1)  # fmt: skip
+    nod = _rot_x(-30.0)  # looking down
+    assert np.allclose(yaw_frame(nod, axes), yaw_frame(upright, axes))
+    reach = np.full(topo.n_joints, 2000.0)
+    t = 1.0  # every joint unseen for longer than long_gap_s
+    pred, _, _ = m.predict(t, head, nod, yaw_frame(nod, axes), topo, params, 1 / 60, reach)
+    shoulder, elbow = 1, 2
+    np.testing.assert_allclose(pred[shoulder], head + nod @ (measured[shoulder] - head))
+    np.testing.assert_allclose(pred[elbow] - pred[shoulder], measured[elbow] - measured[shoulder])
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -440,6 +482,7 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         sig = rng.uniform(2, 100, nj)
         head = rng.normal(0, 300, 3)
         rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        yaw = np.linalg.qr(rng.normal(size=(3, 3)))[0]
         axis = rot[:, 0].copy()
         coasting = bool(rng.random() < 0.2)
         alpha = p.learn_alpha(120.0)
@@ -450,7 +493,7 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         meas[0] = head
         mid = np.where(seen, ids[np.maximum(midx, 0)], -1)
         mid[0] = -1
-        mb.update(t, meas, seen, mid, pred, rot, topo, p, max(alpha, 0.05))
+        mb.update(t, meas, seen, mid, pred, rot, yaw, topo, p, max(alpha, 0.05))
         keep_bones(mb.pos, seen, par, topo.child_start, topo.child_list, lengths_b[0].mean, 2)
         trusted = seen & (agree | (jidx == 0))
         bb, pb, sb = lengths_b
@@ -467,7 +510,7 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         )  # fmt: skip
         ba, pa, sa = lengths_a
         pos, streak_a, conf, status, conf_mean, bsig, psig, any_seen = take_labeling(
-            midx, markers, ids, pred, sig, head, rot, agree, t, par, topo.child_start,
+            midx, markers, ids, pred, sig, head, rot, yaw, agree, t, par, topo.child_start,
             topo.child_list, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, gp,
             ma.t, ma.vel, ma.seen_pos, ma.seen_t, ma.innov, ma.offset, ma.known, ma.last_id,
             ba.mean, ba.var, ba.count, ba.flex, pa.mean, pa.var, pa.count, pa.flex, sa.mean,

@@ -405,8 +405,12 @@ _REAL_CASES = {
     # own marker came back (the state-free solve labeled that one the ankle for 8 frames); the
     # foot, hidden next, took the ankle's marker, and the two stayed swapped for 1.3 s
     # (91.5 %). Re-identification replaces a marker the state-free solve never confirmed.
+    # Later the whole left leg is hidden while the subject looks down into a squat: predicted
+    # from the pelvis by offsets kept in the head's frame, the leg swung with the nod and the
+    # planted ankle's prediction drifted 0.7 m (95.7 %). Limbs keep their offsets in the yaw
+    # frame.
     "a-spare-taken-while-the-joints-own-marker-was-hidden-gives-way-to-it": (
-        "cmu_85_12", "both", 2, 8.0, 60.0, 0.95),
+        "cmu_85_12", "both", 2, 8.0, 60.0, 0.975),
     # HDM05: knee, ankle and foot hidden, the ankle's marker came back first and the foot took
     # it: floating, with a smaller grown sigma than the ankle's, it paid less for the same
     # marker; the two stayed swapped to the end (96.2 %). An occluded joint pays the growth in

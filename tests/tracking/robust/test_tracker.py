@@ -217,15 +217,15 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
     def checked(*a):  # type: ignore[no-untyped-def]
         nonlocal calls
         (markers, ids, avail, t, seen_pos, seen_t, vel, innov, offset, known, t_prev, last_id,
-         head_pos, head_rot, head_sig, parents, cstart, clist, gp, reach, bl, bs, sk_len, sk_var,
-         sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s, gate_x,
-         miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
+         head_pos, head_rot, yaw, head_sig, parents, cstart, clist, gp, reach, bl, bs, sk_len,
+         sk_var, sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s,
+         gate_x, miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
          untracked_before, blocked) = a  # fmt: skip
         seen_t_before = seen_t.copy()
         got = tracking_problem(*a)
         pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known,
-                                         head_pos, head_rot, parents, reach, damping, long_gap,
-                                         sig0, speed, dt, noise)  # fmt: skip
+                                         head_pos, head_rot, yaw, parents, reach, damping,
+                                         long_gap, sig0, speed, dt, noise)  # fmt: skip
         cidx, cpos, csig, unary, recent = tracking_candidates(
             markers, ids, avail, pred, sig, base, seen_t, t_prev, last_id, parents, cstart,
             clist, bl, bs, growth, gate_s, gate_x, miss, ucap, bonus, kmax, reserve, keep,
