@@ -113,6 +113,7 @@ class _Subject:
     coexisted: BoolArray = field(default_factory=lambda: np.zeros((0, 0), np.bool_))
     rivals: dict[int, int] = field(default_factory=dict)  # marker id -> joints it rivalled at start
     head_rot: FloatArray = field(default_factory=lambda: np.eye(3))  # last measured head body
+    yaw: FloatArray = field(default_factory=lambda: np.eye(3))  # this frame's head yaw frame
     coasting: bool = False  # head body missing this frame, predicted
     lying: bool = False  # this frame's start problem is posed along the trunk (not upright)
     start_frame: FloatArray = field(default_factory=lambda: np.eye(3))  # its mean-pose frame
@@ -629,12 +630,13 @@ class RobustTracker:
         # joint's id within 2 sigma of its prediction is that joint's), the reach gate and the
         # head row; a candidate of a joint whose parent is occluded judged by its grandparent.
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
+        subj.yaw = self._yaw(head_rot)  # this frame's, for the prediction and the bookkeeping
         m, tp, sk = subj.motion, self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
                 markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
-                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, self._yaw(head_rot),
+                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw,
                 head_sig, tp.parents,
                 tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
                 sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
@@ -834,7 +836,7 @@ class RobustTracker:
         alpha = self._alpha[1]
         pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
             take_labeling(
-                midx, markers, ids, pred, sig, head_pos, head_rot, self._yaw(head_rot), agree, t,
+                midx, markers, ids, pred, sig, head_pos, head_rot, subj.yaw, agree, t,
                 tp.parents,
                 tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
                 self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known,
