@@ -221,6 +221,54 @@ def learn_lengths(
 
 
 @numba.njit(cache=True)
+def twin_scaled_bones(
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    seen_pos: FloatArray,
+    seen_t: FloatArray,
+    t_prev: float,
+    parents: IntArray,
+    mirror: IntArray,
+) -> tuple[FloatArray, FloatArray]:
+    """The bones (J,) a tracking frame expects: a hidden limb joint's bone is expected anywhere
+    between its learned length and that length scaled as its left/right twin's bone measures
+    now against its own learned length.
+
+    Markers on the skin are off the ball joints' centres, so the distance from a pelvis or a
+    shoulder marker to the next joint's shrinks with flexion (CMU 85_12's squat: waist to knee
+    318 against 459 mm learned). A hidden joint has no measurement of its own, and one posture
+    often moves both sides alike (the twin's waist to knee 423 against 529 mm there): where the
+    twin's bone, both ends seen last frame, says the length changed by more than its sigma, the
+    expectation covers both (centre between them, sigma half their gap). Joints seen last frame,
+    torso joints (the head's children) and joints without a twin keep the learned bone. Returns
+    the inputs themselves when nothing changes.
+    """
+    bl, bs = bone_len, bone_sig
+    copied = False
+    for j in range(1, parents.shape[0]):
+        k = mirror[j]
+        if k == j or parents[j] <= 0 or seen_t[j] >= t_prev - 1e-9:
+            continue
+        q = parents[k]
+        if q < 0 or seen_t[k] < t_prev - 1e-9 or seen_t[q] < t_prev - 1e-9 or bone_len[k] <= 0:
+            continue
+        d = 0.0
+        for c in range(3):
+            e = seen_pos[k, c] - seen_pos[q, c]
+            d += e * e
+        r = np.sqrt(d) / bone_len[k]
+        half = 0.5 * abs(1.0 - r) * bone_len[j]
+        if half <= bone_sig[j]:
+            continue
+        if not copied:
+            bl, bs = bone_len.copy(), bone_sig.copy()
+            copied = True
+        bl[j] = 0.5 * (1.0 + r) * bone_len[j]
+        bs[j] = half
+    return bl, bs
+
+
+@numba.njit(cache=True)
 def distances(pos: FloatArray, seen: BoolArray, a: IntArray, b: IntArray) -> FloatArray:
     """(m,) mm |pos[a] - pos[b]| where both ends are seen (and a, b >= 0), else NaN."""
     out = np.full(a.shape[0], np.nan)

@@ -34,6 +34,7 @@ from service.tracking.robust.bones import (
     prior_sigma,
     reference_lengths,
     skip_lengths,
+    twin_scaled_bones,
 )
 from service.tracking.robust.bookkeeping import remember_ids, take_labeling
 from service.tracking.robust.candidates import (
@@ -623,7 +624,10 @@ class RobustTracker:
         dt: float,
     ) -> tuple[Problem, FloatArray, FloatArray]:
         p = self.params
-        bl, bs = subj.bones.mean, subj.bones.sigma(p)
+        m = subj.motion
+        # A hidden limb joint's bone as its twin measures now, beside the learned one.
+        bl, bs = twin_scaled_bones(subj.bones.mean, subj.bones.sigma(p), m.seen_pos, m.seen_t, m.t,
+                                   self.topo.parents, self.topo.mirror)  # fmt: skip
         rch = self.topo.paths @ bl
         # One compiled call: the prediction (:meth:`MotionModel.predict`); joints unseen last
         # frame back on their bones, gates, unary costs, id reservation (a marker continuing a
@@ -631,7 +635,7 @@ class RobustTracker:
         # head row; a candidate of a joint whose parent is occluded judged by its grandparent.
         head_sig = p.noise_mm + p.speed_typ_mm_s * max(t - subj.anchor_t, 0.0)
         subj.yaw = self._yaw(head_rot)  # this frame's, for the prediction and the bookkeeping
-        m, tp, sk = subj.motion, self.topo, subj.skips
+        tp, sk = self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(

@@ -334,6 +334,55 @@ def test_motion_update_matches_reference(seed: int) -> None:
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), err_msg=name)
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_twin_scaled_bones_match_a_plain_loop(seed: int) -> None:
+    from service.tracking.robust.bones import twin_scaled_bones
+
+    rng = np.random.default_rng(seed)
+    topo = build_topology(parse_skeleton(SMALL))
+    nj = topo.n_joints
+    bl = rng.uniform(200, 500, nj)
+    bs = rng.uniform(5, 40, nj)
+    seen_pos = rng.normal(0, 300, (nj, 3))
+    t_prev = 1.0
+    seen_t = np.where(rng.random(nj) < 0.5, t_prev, rng.choice([0.5, -np.inf], nj))
+    want_l, want_s = bl.copy(), bs.copy()
+    for j in range(1, nj):
+        k, q = int(topo.mirror[j]), int(topo.parents[topo.mirror[j]])
+        if k == j or topo.parents[j] == 0 or seen_t[j] >= t_prev:
+            continue
+        if seen_t[k] < t_prev or seen_t[q] < t_prev:
+            continue
+        r = np.linalg.norm(seen_pos[k] - seen_pos[q]) / bl[k]
+        half = 0.5 * abs(1 - r) * bl[j]
+        if half > bs[j]:
+            want_l[j], want_s[j] = 0.5 * (1 + r) * bl[j], half
+    got_l, got_s = twin_scaled_bones(bl, bs, seen_pos, seen_t, t_prev, topo.parents, topo.mirror)
+    np.testing.assert_allclose(got_l, want_l)
+    np.testing.assert_allclose(got_s, want_s)
+    assert np.array_equal(bl, bl.copy())  # inputs untouched
+
+
+def test_a_hidden_joints_bone_covers_its_twins_present_flexion() -> None:
+    """The left elbow hidden, the right upper arm measured 20 % short of its learned length:
+    the left bone is expected between its own length and 20 % short, the others as learned."""
+    from service.tracking.robust.bones import twin_scaled_bones
+
+    topo = build_topology(parse_skeleton(SMALL))
+    _head, _l_sh, l_el, _r_sh, r_el = range(5)
+    bl = np.array([0.0, 200.0, 300.0, 200.0, 300.0])
+    bs = np.full(5, 10.0)
+    pos = np.zeros((5, 3))
+    pos[r_el] = [0.0, 0.0, -240.0]  # 0.8 of the right upper arm's 300 mm
+    seen_t = np.array([1.0, 1.0, 0.5, 1.0, 1.0])  # the left elbow unseen last frame
+    got_l, got_s = twin_scaled_bones(bl, bs, pos, seen_t, 1.0, topo.parents, topo.mirror)
+    assert got_l[l_el] == pytest.approx(270.0) and got_s[l_el] == pytest.approx(30.0)
+    np.testing.assert_array_equal(np.delete(got_l, l_el), np.delete(bl, l_el))
+    np.testing.assert_array_equal(np.delete(got_s, l_el), np.delete(bs, l_el))
+    seen_t[l_el] = 1.0  # seen: its own measurement decides
+    assert twin_scaled_bones(bl, bs, pos, seen_t, 1.0, topo.parents, topo.mirror)[0] is bl
+
+
 def _rot_x(deg: float) -> np.ndarray:
     a = math.radians(deg)
     return np.array(

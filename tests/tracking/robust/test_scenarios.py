@@ -435,6 +435,12 @@ _REAL_CASES = {
     # while a rival of it is in view forgets what it taught.
     "a-start-marker-gone-beside-its-rival-forgets-its-lengths": (
         "hdm05_bd_05-01_01", "ghosts", 2, 8.0, 60.0, 0.995),
+    # CMU 85_12: a hidden joint's bone across a ball joint (waist or shoulder marker to the next
+    # joint) shrinks with a flexion its measured twin shows; with the learned length alone a
+    # returning knee was priced out for as long as the flexion lasted (99.5 %). The bone is
+    # expected between the learned length and the twin's present ratio.
+    "a-hidden-joints-bone-follows-its-twins-flexion": (
+        "cmu_85_12", "occlusion", 1, 8.0, None, 0.997),
 }  # fmt: skip
 
 
