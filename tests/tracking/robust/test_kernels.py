@@ -376,7 +376,8 @@ def test_a_hidden_joints_bone_covers_its_twins_present_flexion() -> None:
     pos[r_el] = [0.0, 0.0, -240.0]  # 0.8 of the right upper arm's 300 mm
     seen_t = np.array([1.0, 1.0, 0.5, 1.0, 1.0])  # the left elbow unseen last frame
     got_l, got_s = twin_scaled_bones(bl, bs, pos, seen_t, 1.0, topo.parents, topo.mirror)
-    assert got_l[l_el] == pytest.approx(270.0) and got_s[l_el] == pytest.approx(30.0)
+    assert got_l[l_el] == pytest.approx(270.0)
+    assert got_s[l_el] == pytest.approx(30.0)
     np.testing.assert_array_equal(np.delete(got_l, l_el), np.delete(bl, l_el))
     np.testing.assert_array_equal(np.delete(got_s, l_el), np.delete(bs, l_el))
     seen_t[l_el] = 1.0  # seen: its own measurement decides
