@@ -639,9 +639,8 @@ class RobustTracker:
         subj.coexisted = self._coexisted(subj, ids, t)
         cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
             tracking_problem(
-                markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov,
-                m.offset, m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw,
-                head_sig, tp.parents,
+                markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov, m.offset,
+                m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw, head_sig, tp.parents,
                 tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
                 sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
                 float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
@@ -840,16 +839,14 @@ class RobustTracker:
         alpha = self._alpha[1]
         pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
             take_labeling(
-                midx, markers, ids, pred, sig, head_pos, head_rot, subj.yaw, agree, t,
-                tp.parents,
+                midx, markers, ids, pred, sig, head_pos, head_rot, subj.yaw, agree, t, tp.parents,
                 tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
-                self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known,
-                m.last_id, bn.mean, bn.var, bn.count, bn.flex, pr.mean, pr.var, pr.count,
-                pr.flex, sk.mean, sk.var, sk.count, sk.flex, subj.streak, axis, subj.coasting,
-                p.damping_s, max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm,
-                p.symmetry_rel, p.symmetry_mm, p.noise_mm,
-                p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s,
-                KEEP_BONES_ITERATIONS,
+                self._gp, m.t, m.vel, m.seen_pos, m.seen_t, m.innov, m.offset, m.known, m.last_id,
+                bn.mean, bn.var, bn.count, bn.flex, pr.mean, pr.var, pr.count, pr.flex, sk.mean,
+                sk.var, sk.count, sk.flex, subj.streak, axis, subj.coasting, p.damping_s,
+                max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel,
+                p.symmetry_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
+                p.long_gap_s, KEEP_BONES_ITERATIONS,
             )
         )  # fmt: skip
         m.pos = pos
