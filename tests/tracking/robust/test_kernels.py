@@ -347,6 +347,7 @@ def test_twin_scaled_bones_match_a_plain_loop(seed: int) -> None:
     t_prev = 1.0
     seen_t = np.where(rng.random(nj) < 0.5, t_prev, rng.choice([0.5, -np.inf], nj))
     want_l, want_s = bl.copy(), bs.copy()
+    bl_in, bs_in = bl.copy(), bs.copy()
     for j in range(1, nj):
         k, q = int(topo.mirror[j]), int(topo.parents[topo.mirror[j]])
         if k == j or topo.parents[j] == 0 or seen_t[j] >= t_prev:
@@ -360,7 +361,8 @@ def test_twin_scaled_bones_match_a_plain_loop(seed: int) -> None:
     got_l, got_s = twin_scaled_bones(bl, bs, seen_pos, seen_t, t_prev, topo.parents, topo.mirror)
     np.testing.assert_allclose(got_l, want_l)
     np.testing.assert_allclose(got_s, want_s)
-    assert np.array_equal(bl, bl.copy())  # inputs untouched
+    np.testing.assert_array_equal(bl, bl_in)  # inputs untouched
+    np.testing.assert_array_equal(bs, bs_in)
 
 
 def test_a_hidden_joints_bone_covers_its_twins_present_flexion() -> None:
