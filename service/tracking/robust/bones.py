@@ -239,9 +239,9 @@ def twin_scaled_bones(
     318 against 459 mm learned). A hidden joint has no measurement of its own, and one posture
     often moves both sides alike (the twin's waist to knee 423 against 529 mm there): where the
     twin's bone, both ends seen last frame, puts the two lengths more than two of the hidden
-    bone's sigma apart, the expectation covers both (centre between them, sigma half their gap). Joints seen last frame,
-    torso joints (the head's children) and joints without a twin keep the learned bone. Returns
-    the inputs themselves when nothing changes.
+    bone's sigma apart, the expectation covers both (centre between them, sigma half their
+    gap). Joints seen last frame, torso joints (the head's children) and joints without a twin
+    keep the learned bone. Returns the inputs themselves when nothing changes.
     """
     bl, bs = bone_len, bone_sig
     copied = False
