@@ -6,6 +6,7 @@ Modules, bottom up:
 - :mod:`.topology`   skeleton arrays the kernels need (children, torso, mirror pairs)
 - :mod:`.params`     every threshold, derived from the skeleton, the frame rate and measured noise
 - :mod:`.bones`      bone and torso-pair lengths: anthropometric priors, learned online
+- :mod:`.flexion`    limb-root bones (torso joint to elbow / knee) whose length follows the limb
 - :mod:`.prediction` per-joint motion model (damped constant velocity, parent + head-frame offset)
 - :mod:`.candidates` gated candidate markers per joint, with their unary costs
 - :mod:`.chains`     min-sum dynamic programming over the limb chains (subtrees)

@@ -63,6 +63,7 @@ class Params:
     reid_margin: float = 3.0  # "clearly better": by more than this much cost
     reid_same_joints: bool = False  # re-identify only by permuting markers among seen joints
     learn_window_s: float = 2.0  # memory of the online bone / noise estimates
+    flexion_min_s: float = 0.5  # a limb-root bone's direction fit needs this much measurement
     lost_after_s: float = 1.0  # nothing seen this long: start over
 
     def learn_alpha(self, rate_hz: float) -> float:

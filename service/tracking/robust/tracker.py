@@ -52,6 +52,13 @@ from service.tracking.robust.confidence import (
     total_labeling_cost,
     unlabeled_valid,
 )
+from service.tracking.robust.flexion import (
+    FlexionModel,
+    flexed_unary,
+    flexion_coefficients,
+    learn_flexion,
+    limb_root_bones,
+)
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
@@ -137,6 +144,7 @@ class _Subject:
     start_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # (J,) DTrack
     # id each joint took at the start (-1: none, or its lengths forgotten)
     commit_t: float = -math.inf
+    flexion: FlexionModel = field(default_factory=lambda: FlexionModel.empty(np.zeros(0, np.int64)))
 
 
 def at_child_end(
@@ -193,6 +201,7 @@ class RobustTracker:
         self._no_dir = np.zeros_like(self._bone_dir)
         par = self.topo.parents
         self._gp = np.where(par > 0, par[np.maximum(par, 0)], -1).astype(np.int64)
+        self._root_bones = limb_root_bones(par, self.topo.torso)
         self._reach_max = float(np.max(free.reach(self.topo, self._bone_ref)))
         # Links from the head body to the trunk cross the neck (see Params.neck_flex_rel).
         self._bone_flex = np.where(par == 0, self.params.neck_flex_rel, 0.0)
@@ -457,6 +466,7 @@ class RobustTracker:
             agreed=np.zeros(nj, np.bool_),
             prev_id=np.full(nj, -1, np.int64),
             agree_n=np.zeros(nj, np.int64),
+            flexion=FlexionModel.empty(self._root_bones),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -654,6 +664,11 @@ class RobustTracker:
         if any_occluded and subj.coexist_ids.shape[0]:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip
+        fx = subj.flexion
+        coef = flexion_coefficients(fx.xtx, fx.xty, p.flexion_min_s * self.rate)
+        flexed_unary(cidx, cpos, csig, unary, pred, m.seen_t >= m.t, head_pos, tp.parents,
+                     tp.torso, tp.chir_left, tp.chir_right, subj.yaw, fx.bones, coef, bl, bs,
+                     p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap)  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
@@ -850,6 +865,9 @@ class RobustTracker:
             )
         )  # fmt: skip
         m.pos = pos
+        fx = subj.flexion
+        learn_flexion(midx, markers, subj.agree, head_pos, tp.parents, tp.torso, tp.chir_left,
+                      tp.chir_right, subj.yaw, fx.bones, fx.xtx, fx.xty)  # fmt: skip
         remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
         m.t = t
         sk._sigma = None

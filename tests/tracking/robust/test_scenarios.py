@@ -441,6 +441,12 @@ _REAL_CASES = {
     # expected between the learned length and the twin's present ratio.
     "a-hidden-joints-bone-follows-its-twins-flexion": (
         "cmu_85_12", "occlusion", 1, 8.0, None, 0.997),
+    # CMU 85_12, the end of the squat: the left leg comes back with the right one hidden, so no
+    # twin shows the flexion; waist to knee 312-353 mm against 469 learned standing, the leg
+    # stayed unlabeled for 0.4 s and then came back with ankle and foot swapped (97.2 %). A
+    # limb-root bone is priced at the length its direction fit gives (`flexion.py`).
+    "a-returning-knee-is-priced-at-its-directions-length": (
+        "cmu_85_12", "occlusion", 2, 8.0, None, 0.99),
 }  # fmt: skip
 
 

@@ -1,0 +1,233 @@
+"""Limb-root bones whose length follows the limb's direction: markers off the joint centre.
+
+Theory of operation: a shoulder or waist marker sits on the skin, off the centre about which the
+upper arm or the thigh turns, so its distance to the elbow or knee marker changes as the limb
+swings (CMU 85_12's squat: waist to knee 312 mm against 469 mm standing; an arm overhead, 270
+against 306). For a marker at offset ``o`` from the centre and a limb of length ``L`` along the
+unit direction ``u`` (in the trunk's frame), the squared distance is
+``|L u - o|^2 = L^2 + |o|^2 - 2 L o.u``: linear in ``u``. Each bone from a torso joint to a limb
+joint keeps the least-squares fit of ``d^2 = a + b.u`` over the frames where both ends were
+measured and agreed with the state-free solve, and a candidate of that joint is charged its bone
+cost at the length the fit gives for its own direction from the parent's prediction, not at the
+one learned length. The fit is physical, so it is bounded (``sqrt(a -+ |b|)``), and it extrapolates:
+fitted on CMU 85_12's first 6 s, it gave the last 2 s (the squat) with an rms error of 21 mm
+against 98 mm for the learned length. Until the limb has moved, the ridge keeps ``b`` at 0 (the
+learned length).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+# A spread of the limb's direction below ~2 degrees (0.03 rad, a few mm of skin motion at the
+# end of an upper arm) carries no information on ``b``: the ridge weight per sample, in units
+# of u^2 (scale-free, the same at every rate). Without it a limb that never moved has no fit.
+RIDGE_PER_SAMPLE = 0.001
+
+
+@dataclass(slots=True)
+class FlexionModel:
+    """Normal equations of ``d^2 = a + b.u`` per limb-root bone.
+
+    bones : (R,) joint index of each limb-root bone (its parent is a torso joint)
+    xtx : (R, 4, 4) sum of x x^T with x = (1, u); xty : (R, 4) sum of x d^2 (mm^2)
+    """
+
+    bones: IntArray
+    xtx: FloatArray
+    xty: FloatArray
+
+    @classmethod
+    def empty(cls, bones: IntArray) -> FlexionModel:
+        r = bones.shape[0]
+        return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)))
+
+
+def limb_root_bones(parents: IntArray, torso: IntArray) -> IntArray:
+    """(R,) the joints whose parent is a torso joint and which are not torso joints themselves."""
+    tset = set(torso.tolist())
+    return np.array(
+        [j for j in range(1, parents.shape[0]) if int(parents[j]) in tset and j not in tset],
+        np.int64,
+    )
+
+
+@numba.njit(cache=True)
+def trunk_frame(
+    head: FloatArray,
+    pos: FloatArray,
+    use: BoolArray,
+    torso: IntArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+) -> FloatArray:
+    """(3, 3) columns (right, forward, up): up from the centroid of the torso joints ``use``
+    (J,) of ``pos`` (J, 3) to the head, right along their left -> right twins; ``fallback``
+    where they do not define one (as :func:`init.torso_frame`)."""
+    c = np.zeros(3)
+    n = 0
+    for t in range(torso.shape[0]):
+        j = torso[t]
+        if use[j]:
+            c += pos[j]
+            n += 1
+    if n == 0:
+        return fallback
+    up = head - c / n
+    nu = np.sqrt(np.sum(up * up))
+    if nu < 1e-6:
+        return fallback
+    up = up / nu
+    r = np.zeros(3)
+    npair = 0
+    for q in range(left.shape[0]):
+        if use[left[q]] and use[right[q]]:
+            r += pos[right[q]] - pos[left[q]]
+            npair += 1
+    if npair == 0:
+        return fallback
+    r = r - np.sum(r * up) * up
+    nr = np.sqrt(np.sum(r * r))
+    if nr < 1e-6:
+        return fallback
+    r = r / nr
+    out = np.empty((3, 3))
+    out[:, 0] = r
+    out[:, 1] = np.cross(up, r)
+    out[:, 2] = up
+    return out
+
+
+@numba.njit(cache=True)
+def learn_flexion(
+    midx: IntArray,
+    markers: FloatArray,
+    agree: BoolArray,
+    head: FloatArray,
+    parents: IntArray,
+    torso: IntArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+    bones: IntArray,
+    xtx: FloatArray,
+    xty: FloatArray,
+) -> None:
+    """Add this frame's limb-root bones (both ends labeled and agreed) to the fit, in place.
+
+    The trunk frame is the one of this frame's agreed torso markers."""
+    nj = parents.shape[0]
+    pos = np.zeros((nj, 3))
+    use = np.zeros(nj, np.bool_)
+    for t in range(torso.shape[0]):
+        j = torso[t]
+        if midx[j] >= 0 and agree[j]:
+            pos[j] = markers[midx[j]]
+            use[j] = True
+    frame = trunk_frame(head, pos, use, torso, left, right, fallback)
+    x = np.empty(4)
+    for i in range(bones.shape[0]):
+        j = bones[i]
+        q = parents[j]
+        if midx[j] < 0 or midx[q] < 0 or not (agree[j] and agree[q]):
+            continue
+        d = markers[midx[j]] - markers[midx[q]]
+        d2 = np.sum(d * d)
+        if d2 < 1e-12:
+            continue
+        n = np.sqrt(d2)
+        x[0] = 1.0
+        for k in range(3):
+            x[k + 1] = (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
+        for a in range(4):
+            xty[i, a] += x[a] * d2
+            for b in range(4):
+                xtx[i, a, b] += x[a] * x[b]
+
+
+@numba.njit(cache=True)
+def flexion_coefficients(xtx: FloatArray, xty: FloatArray, min_count: float) -> FloatArray:
+    """(R, 4) ``(a, b)`` of each bone's fit; NaN rows where fewer than ``min_count`` samples."""
+    r = xtx.shape[0]
+    out = np.full((r, 4), np.nan)
+    for i in range(r):
+        n = xtx[i, 0, 0]
+        if n < min_count:
+            continue
+        m = xtx[i].copy()
+        for k in range(1, 4):
+            m[k, k] += RIDGE_PER_SAMPLE * n
+        out[i] = np.linalg.solve(m, xty[i])
+    return out
+
+
+@numba.njit(cache=True)
+def flexed_unary(
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    pred: FloatArray,
+    measured: BoolArray,
+    head: FloatArray,
+    parents: IntArray,
+    torso: IntArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+    bones: IntArray,
+    coef: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    noise: float,
+    lo_rel: float,
+    hi_rel: float,
+    cap: float,
+) -> None:
+    """Re-price each limb-root bone candidate at its direction's length, in place.
+
+    ``unary`` (J, K1) of a candidate of bone ``bones[i]`` gains its bone cost against the parent's
+    prediction at the fitted length (clipped to ``lo_rel..hi_rel`` of the learned one) minus the
+    same cost at the learned length, which the solver charges: the sum is the bone cost at the
+    direction's length wherever the parent takes the marker it is predicted at. Only joints
+    ``measured`` (J,) last frame count: the trunk frame is the one of their predictions, and a
+    bone whose parent was not measured keeps its learned length (a torso predicted through a
+    long gap drifts, and so would the directions)."""
+    nj = parents.shape[0]
+    use = np.zeros(nj, np.bool_)
+    for t in range(torso.shape[0]):
+        use[torso[t]] = measured[torso[t]] and np.isfinite(pred[torso[t], 0])
+    frame = trunk_frame(head, pred, use, torso, left, right, fallback)
+    k1 = cidx.shape[1]
+    for i in range(bones.shape[0]):
+        j = bones[i]
+        q = parents[j]
+        if not np.isfinite(coef[i, 0]) or not use[q]:
+            continue
+        lo = (lo_rel * bone_len[j]) ** 2
+        hi = (hi_rel * bone_len[j]) ** 2
+        for a in range(1, k1):
+            if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
+                continue
+            d = cpos[j, a] - pred[q]
+            n = np.sqrt(np.sum(d * d))
+            if n < 1e-6:
+                continue
+            l2 = coef[i, 0]
+            for k in range(3):
+                uk = (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
+                l2 += coef[i, k + 1] * uk
+            length = np.sqrt(min(max(l2, lo), hi))
+            s2 = bone_sig[j] ** 2 + csig[j, a] ** 2 + noise * noise
+            e_dir = n - length
+            e_ref = n - bone_len[j]
+            unary[j, a] += min(0.5 * e_dir * e_dir / s2, cap) - min(0.5 * e_ref * e_ref / s2, cap)

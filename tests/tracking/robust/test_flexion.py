@@ -1,0 +1,174 @@
+"""The limb-root bones' direction fit: the geometry it models, its kernels against numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.tracking.robust.chains import pair_cost
+from service.tracking.robust.flexion import (
+    FlexionModel,
+    flexed_unary,
+    flexion_coefficients,
+    learn_flexion,
+    limb_root_bones,
+    trunk_frame,
+)
+from service.tracking.robust.init import torso_frame
+from service.tracking.robust.topology import build_topology
+from service.tracking.skeleton import load_skeleton
+
+SKEL = load_skeleton("paper-17")
+TOPO = build_topology(SKEL)
+J = SKEL.joints
+ROOTS = limb_root_bones(TOPO.parents, TOPO.torso)
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+def test_the_limb_roots_are_the_elbows_and_knees() -> None:
+    assert sorted(J[j] for j in ROOTS) == ["l_elbow", "l_knee", "r_elbow", "r_knee"]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_trunk_frame_matches_the_numpy_torso_frame(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pos = rng.normal(scale=300.0, size=(TOPO.n_joints, 3))
+    use = np.zeros(TOPO.n_joints, np.bool_)
+    use[TOPO.torso] = rng.random(TOPO.torso.shape[0]) < 0.8
+    head = rng.normal(scale=300.0, size=3)
+    fallback = _rotation(rng)
+    tpos = np.where(use[:, None], pos, np.nan)
+    want = torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, fallback)
+    got = trunk_frame(head, pos, use, TOPO.torso, TOPO.chir_left, TOPO.chir_right, fallback)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def _body(rng: np.random.Generator, trunk: np.ndarray, thigh_dir: np.ndarray):
+    """Marker positions of a trunk (rotation ``trunk``) whose left knee hangs ``thigh_dir`` (in
+    the trunk's frame) from a hip centre 80 mm behind and 60 mm below the waist marker."""
+    origin = rng.normal(scale=500.0, size=3)
+    local = {  # trunk frame: x right, y forward, z up, mm
+        "l_shoulder": (-200.0, 0.0, 500.0),
+        "r_shoulder": (200.0, 0.0, 500.0),
+        "l_pelvis": (-120.0, 60.0, 0.0),
+        "r_pelvis": (120.0, 60.0, 0.0),
+    }
+    pos = np.zeros((TOPO.n_joints, 3))
+    for name, p in local.items():
+        pos[J.index(name)] = origin + trunk @ np.array(p)
+    pos[0] = origin + trunk @ np.array([0.0, 0.0, 750.0])
+    hip = np.array([-120.0, -20.0, -60.0])  # the centre the thigh turns about
+    pos[J.index("l_knee")] = origin + trunk @ (hip + 450.0 * thigh_dir)
+    return pos
+
+
+def _unit(v) -> np.ndarray:  # type: ignore[no-untyped-def]
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def _fit(rng: np.random.Generator, directions: list[np.ndarray]) -> FlexionModel:
+    model = FlexionModel.empty(ROOTS)
+    midx = np.full(TOPO.n_joints, -1, np.int64)
+    joints = [J.index(n) for n in ("l_shoulder", "r_shoulder", "l_pelvis", "r_pelvis", "l_knee")]
+    midx[joints] = np.arange(len(joints))
+    agree = np.ones(TOPO.n_joints, np.bool_)
+    for d in directions:
+        pos = _body(rng, _rotation(rng), d)
+        learn_flexion(midx, pos[joints], agree, pos[0], TOPO.parents, TOPO.torso, TOPO.chir_left,
+                      TOPO.chir_right, np.eye(3), model.bones, model.xtx, model.xty)  # fmt: skip
+    return model
+
+
+def test_the_fit_predicts_a_knee_marker_distance_at_a_flexion_it_never_saw() -> None:
+    """A waist marker off the hip centre: standing and walking (thigh within 30 degrees of down)
+    teach the fit, a squat (thigh forward) is predicted from it, wherever the trunk is turned."""
+    rng = np.random.default_rng(1)
+    walk = [_unit([rng.normal(0, 0.1), np.sin(a), -np.cos(a)]) for a in rng.uniform(-0.5, 0.5, 200)]
+    model = _fit(rng, walk)
+    coef = flexion_coefficients(model.xtx, model.xty, 100.0)
+    i = int(np.flatnonzero(J.index("l_knee") == ROOTS)[0])
+    assert np.isnan(coef[np.arange(ROOTS.shape[0]) != i]).all()  # other bones never measured
+    squat = _unit([0.0, 1.0, -0.1])
+    pos = _body(rng, np.eye(3), squat)
+    d = pos[J.index("l_knee")] - pos[J.index("l_pelvis")]
+    true_len = float(np.linalg.norm(d))
+    up = _body(rng, np.eye(3), _unit([0.0, 0.0, -1.0]))
+    standing = float(np.linalg.norm(up[J.index("l_knee")] - up[J.index("l_pelvis")]))
+    use = np.zeros(TOPO.n_joints, np.bool_)
+    use[TOPO.torso] = True
+    frame = trunk_frame(pos[0], pos, use, TOPO.torso, TOPO.chir_left, TOPO.chir_right, np.eye(3))
+    fitted = float(np.sqrt(coef[i, 0] + coef[i, 1:] @ (frame.T @ d / true_len)))
+    assert abs(standing - true_len) > 60.0  # the squat does shorten the bone
+    assert abs(fitted - true_len) < 0.25 * abs(standing - true_len)
+
+
+def test_a_limb_that_never_moved_keeps_its_learned_length() -> None:
+    rng = np.random.default_rng(2)
+    model = _fit(rng, [_unit([0.0, 0.0, -1.0])] * 100)
+    coef = flexion_coefficients(model.xtx, model.xty, 50.0)
+    i = int(np.flatnonzero(J.index("l_knee") == ROOTS)[0])
+    rest = _body(rng, np.eye(3), _unit([0.0, 0.0, -1.0]))
+    learned = float(np.linalg.norm(rest[J.index("l_knee")] - rest[J.index("l_pelvis")]))
+    for u in np.eye(3):  # any direction, even one the limb never took: the learned length
+        assert abs(float(np.sqrt(coef[i, 0] + coef[i, 1:] @ u)) - learned) < 0.5
+    assert np.isnan(flexion_coefficients(model.xtx, model.xty, 101.0)).all()  # too few samples
+
+
+def _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, noise, lo, hi, cap):  # type: ignore[no-untyped-def]
+    tpos = np.full((TOPO.n_joints, 3), np.nan)
+    tpos[TOPO.torso] = np.where(measured[TOPO.torso, None], pred[TOPO.torso], np.nan)
+    frame = torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
+    out = unary.copy()
+    sig = np.full(2, noise)
+    for i, j in enumerate(ROOTS):
+        q = TOPO.parents[j]
+        if not np.isfinite(coef[i, 0]) or not measured[q]:
+            continue
+        for a in range(1, cidx.shape[1]):
+            if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
+                continue
+            d = cpos[j, a] - pred[q]
+            u = frame.T @ (d / np.linalg.norm(d))
+            length = np.sqrt(
+                np.clip(coef[i, 0] + coef[i, 1:] @ u, (lo * bl[j]) ** 2, (hi * bl[j]) ** 2)
+            )
+            ref = pair_cost(cpos[j, a], sig[0], pred[q], sig[1], bl[j], bs[j], cap)
+            out[j, a] += pair_cost(cpos[j, a], sig[0], pred[q], sig[1], length, bs[j], cap) - ref
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_flexed_unary_matches_the_pair_costs_it_stands_for(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    nj, k1 = TOPO.n_joints, 4
+    cidx = rng.integers(-1, 20, size=(nj, k1))
+    cpos = rng.normal(scale=400.0, size=(nj, k1, 3))
+    unary = rng.random((nj, k1)) * 3.0
+    unary[rng.random((nj, k1)) < 0.1] = np.inf
+    pred = rng.normal(scale=400.0, size=(nj, 3))
+    head = rng.normal(scale=400.0, size=3)
+    bl = rng.uniform(250.0, 500.0, nj)
+    bs = rng.uniform(5.0, 30.0, nj)
+    coef = np.column_stack([(bl[ROOTS] ** 2) * rng.uniform(0.9, 1.1, ROOTS.shape[0]),
+                            rng.normal(scale=3e4, size=(ROOTS.shape[0], 3))])  # fmt: skip
+    coef[rng.random(ROOTS.shape[0]) < 0.25] = np.nan
+    csig = np.full((nj, k1), 2.0)
+    measured = rng.random(nj) < 0.8
+    want = _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, 2.0, 0.65, 1.5,
+                             4.5)  # fmt: skip
+    got = unary.copy()
+    flexed_unary(cidx, cpos, csig, got, pred, measured, head, TOPO.parents, TOPO.torso,
+                 TOPO.chir_left, TOPO.chir_right, np.eye(3), ROOTS, coef, bl, bs, 2.0, 0.65, 1.5,
+                 4.5)  # fmt: skip
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    others = np.ones(nj, np.bool_)
+    others[ROOTS] = False
+    np.testing.assert_array_equal(got[others], unary[others])
