@@ -54,14 +54,15 @@ def _bone_rows(path: str) -> list[tuple[str, int, float, float, float, float, fl
         fallback = yaw_frame(it.inputs.body_rotations[0], skel.head_axes)
         if f < split:
             learn_flexion(midx, markers, agree, head, topo.parents, topo.torso, topo.chir_left,
-                          topo.chir_right, fallback, roots, model.xtx, model.xty)  # fmt: skip
+                          topo.chir_right, fallback, roots, model.xtx, model.xty,
+                          model.yty)  # fmt: skip
             for i, j in enumerate(roots.tolist()):
                 q = topo.parents[j]
                 if midx[j] >= 0 and midx[q] >= 0:
                     fitted_len[i].append(float(np.linalg.norm(markers[midx[j]] - markers[midx[q]])))
             continue
         if f == split:
-            coef = flexion_coefficients(model.xtx, model.xty, 1.0)
+            coef = flexion_coefficients(model.xtx, model.xty, model.yty, 1.0)
         pos = np.zeros((nj, 3))
         use = midx >= 0
         pos[use] = markers[midx[use]]
@@ -73,7 +74,7 @@ def _bone_rows(path: str) -> list[tuple[str, int, float, float, float, float, fl
             d = markers[midx[j]] - markers[midx[q]]
             n = float(np.linalg.norm(d))
             u = frame.T @ (d / n)
-            held[i].append((n, float(np.sqrt(max(coef[i, 0] + coef[i, 1:] @ u, 0.0)))))
+            held[i].append((n, float(np.sqrt(max(coef[i, 0] + coef[i, 1:4] @ u, 0.0)))))
     out = []
     for i, j in enumerate(roots.tolist()):
         if not held[i] or not fitted_len[i]:

@@ -9,10 +9,13 @@ unit direction ``u`` (in the trunk's frame), the squared distance is
 joint keeps the least-squares fit of ``d^2 = a + b.u`` over the frames where both ends were
 measured and agreed with the state-free solve, and a candidate of that joint is charged its bone
 cost at the length the fit gives for its own direction from the parent's prediction, not at the
-one learned length. The fit is physical, so it is bounded (``sqrt(a -+ |b|)``), and it extrapolates:
-fitted on CMU 85_12's first 6 s, it gave the last 2 s (the squat) with an rms error of 21 mm
-against 98 mm for the learned length. Until the limb has moved, the ridge keeps ``b`` at 0 (the
-learned length).
+one learned length. The fit is physical, so it is bounded (``sqrt(a -+ |b|)``), and it
+extrapolates to postures it never saw (``python -m bench flexion``: CMU 85_12's knees, fitted on
+the first three quarters, predicted in the squat of the last with an rms error of 24-26 mm,
+against 74-79 mm for one learned length). Until the limb has moved, the ridge keeps ``b`` at 0
+(the learned length). The fit's residual is also the bone's spread at a given direction: a
+knee's learned spread holds all its flexions (CMU 85_12: 33 mm), the fit's about 9 mm, so a spare
+marker on the thigh of a hidden knee pays for its short distance.
 """
 
 from __future__ import annotations
@@ -39,16 +42,18 @@ class FlexionModel:
 
     bones : (R,) joint index of each limb-root bone (its parent is a torso joint)
     xtx : (R, 4, 4) sum of x x^T with x = (1, u); xty : (R, 4) sum of x d^2 (mm^2)
+    yty : (R,) sum of d^4 (mm^4), for the residual
     """
 
     bones: IntArray
     xtx: FloatArray
     xty: FloatArray
+    yty: FloatArray
 
     @classmethod
     def empty(cls, bones: IntArray) -> FlexionModel:
         r = bones.shape[0]
-        return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)))
+        return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)), np.zeros(r))
 
 
 def limb_root_bones(parents: IntArray, torso: IntArray) -> IntArray:
@@ -121,6 +126,7 @@ def learn_flexion(
     bones: IntArray,
     xtx: FloatArray,
     xty: FloatArray,
+    yty: FloatArray,
 ) -> None:
     """Add this frame's limb-root bones (both ends labeled and agreed) to the fit, in place.
 
@@ -148,6 +154,7 @@ def learn_flexion(
         x[0] = 1.0
         for k in range(3):
             x[k + 1] = (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
+        yty[i] += d2 * d2
         for a in range(4):
             xty[i, a] += x[a] * d2
             for b in range(4):
@@ -155,10 +162,13 @@ def learn_flexion(
 
 
 @numba.njit(cache=True)
-def flexion_coefficients(xtx: FloatArray, xty: FloatArray, min_count: float) -> FloatArray:
-    """(R, 4) ``(a, b)`` of each bone's fit; NaN rows where fewer than ``min_count`` samples."""
+def flexion_coefficients(
+    xtx: FloatArray, xty: FloatArray, yty: FloatArray, min_count: float
+) -> FloatArray:
+    """(R, 5) ``(a, b)`` of each bone's fit and the rms of its residual in ``d^2`` (mm^2);
+    NaN rows where fewer than ``min_count`` samples."""
     r = xtx.shape[0]
-    out = np.full((r, 4), np.nan)
+    out = np.full((r, 5), np.nan)
     for i in range(r):
         n = xtx[i, 0, 0]
         if n < min_count:
@@ -166,7 +176,10 @@ def flexion_coefficients(xtx: FloatArray, xty: FloatArray, min_count: float) -> 
         m = xtx[i].copy()
         for k in range(1, 4):
             m[k, k] += RIDGE_PER_SAMPLE * n
-        out[i] = np.linalg.solve(m, xty[i])
+        c = np.linalg.solve(m, xty[i])
+        out[i, :4] = c
+        rss = yty[i] - 2.0 * np.sum(c * xty[i]) + np.sum(c * (xtx[i] @ c))
+        out[i, 4] = np.sqrt(max(rss, 0.0) / n)
     return out
 
 
@@ -192,6 +205,8 @@ def flexed_unary(
     lo_rel: float,
     hi_rel: float,
     cap: float,
+    floor_rel: float,
+    floor_mm: float,
 ) -> None:
     """Re-price each limb-root bone candidate at its direction's length, in place.
 
@@ -228,6 +243,11 @@ def flexed_unary(
                 l2 += coef[i, k + 1] * uk
             length = np.sqrt(min(max(l2, lo), hi))
             s2 = bone_sig[j] ** 2 + csig[j, a] ** 2 + noise * noise
+            # The fit's own spread (its rms in d^2 over 2 L: d(d^2) = 2 L dd), on the learned
+            # lengths' floor, never wider than the learned sigma.
+            sd = max(floor_rel * length + floor_mm, 1.5 * coef[i, 4] / length) / np.sqrt(2.0 * cap)
+            sd = min(sd, bone_sig[j])
+            s2d = sd * sd + csig[j, a] ** 2 + noise * noise
             e_dir = n - length
             e_ref = n - bone_len[j]
-            unary[j, a] += min(0.5 * e_dir * e_dir / s2, cap) - min(0.5 * e_ref * e_ref / s2, cap)
+            unary[j, a] += min(0.5 * e_dir * e_dir / s2d, cap) - min(0.5 * e_ref * e_ref / s2, cap)

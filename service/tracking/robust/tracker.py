@@ -665,10 +665,11 @@ class RobustTracker:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip
         fx = subj.flexion
-        coef = flexion_coefficients(fx.xtx, fx.xty, p.flexion_min_s * self.rate)
+        coef = flexion_coefficients(fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate)
         flexed_unary(cidx, cpos, csig, unary, pred, m.seen_t >= m.t, head_pos, tp.parents,
                      tp.torso, tp.chir_left, tp.chir_right, subj.yaw, fx.bones, coef, bl, bs,
-                     p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap)  # fmt: skip
+                     p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap,
+                     p.bone_floor_rel, p.bone_floor_mm)  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),
@@ -867,7 +868,7 @@ class RobustTracker:
         m.pos = pos
         fx = subj.flexion
         learn_flexion(midx, markers, subj.agree, head_pos, tp.parents, tp.torso, tp.chir_left,
-                      tp.chir_right, subj.yaw, fx.bones, fx.xtx, fx.xty)  # fmt: skip
+                      tp.chir_right, subj.yaw, fx.bones, fx.xtx, fx.xty, fx.yty)  # fmt: skip
         remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
         m.t = t
         sk._sigma = None

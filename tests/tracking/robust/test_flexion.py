@@ -74,7 +74,9 @@ def _unit(v) -> np.ndarray:  # type: ignore[no-untyped-def]
     return v / np.linalg.norm(v)
 
 
-def _fit(rng: np.random.Generator, directions: list[np.ndarray]) -> FlexionModel:
+def _fit(
+    rng: np.random.Generator, directions: list[np.ndarray], noise_mm: float = 0.0
+) -> FlexionModel:
     model = FlexionModel.empty(ROOTS)
     midx = np.full(TOPO.n_joints, -1, np.int64)
     joints = [J.index(n) for n in ("l_shoulder", "r_shoulder", "l_pelvis", "r_pelvis", "l_knee")]
@@ -82,8 +84,10 @@ def _fit(rng: np.random.Generator, directions: list[np.ndarray]) -> FlexionModel
     agree = np.ones(TOPO.n_joints, np.bool_)
     for d in directions:
         pos = _body(rng, _rotation(rng), d)
-        learn_flexion(midx, pos[joints], agree, pos[0], TOPO.parents, TOPO.torso, TOPO.chir_left,
-                      TOPO.chir_right, np.eye(3), model.bones, model.xtx, model.xty)  # fmt: skip
+        pos[J.index("l_knee")] += rng.normal(scale=noise_mm, size=3) if noise_mm else 0.0
+        learn_flexion(midx, pos[joints], agree, pos[0], TOPO.parents, TOPO.torso,
+                      TOPO.chir_left, TOPO.chir_right, np.eye(3), model.bones, model.xtx,
+                      model.xty, model.yty)  # fmt: skip
     return model
 
 
@@ -93,7 +97,7 @@ def test_the_fit_predicts_a_knee_marker_distance_at_a_flexion_it_never_saw() -> 
     rng = np.random.default_rng(1)
     walk = [_unit([rng.normal(0, 0.1), np.sin(a), -np.cos(a)]) for a in rng.uniform(-0.5, 0.5, 200)]
     model = _fit(rng, walk)
-    coef = flexion_coefficients(model.xtx, model.xty, 100.0)
+    coef = flexion_coefficients(model.xtx, model.xty, model.yty, 100.0)
     i = int(np.flatnonzero(J.index("l_knee") == ROOTS)[0])
     assert np.isnan(coef[np.arange(ROOTS.shape[0]) != i]).all()  # other bones never measured
     squat = _unit([0.0, 1.0, -0.1])
@@ -105,7 +109,7 @@ def test_the_fit_predicts_a_knee_marker_distance_at_a_flexion_it_never_saw() -> 
     use = np.zeros(TOPO.n_joints, np.bool_)
     use[TOPO.torso] = True
     frame = trunk_frame(pos[0], pos, use, TOPO.torso, TOPO.chir_left, TOPO.chir_right, np.eye(3))
-    fitted = float(np.sqrt(coef[i, 0] + coef[i, 1:] @ (frame.T @ d / true_len)))
+    fitted = float(np.sqrt(coef[i, 0] + coef[i, 1:4] @ (frame.T @ d / true_len)))
     assert abs(standing - true_len) > 60.0  # the squat does shorten the bone
     assert abs(fitted - true_len) < 0.25 * abs(standing - true_len)
 
@@ -113,16 +117,20 @@ def test_the_fit_predicts_a_knee_marker_distance_at_a_flexion_it_never_saw() -> 
 def test_a_limb_that_never_moved_keeps_its_learned_length() -> None:
     rng = np.random.default_rng(2)
     model = _fit(rng, [_unit([0.0, 0.0, -1.0])] * 100)
-    coef = flexion_coefficients(model.xtx, model.xty, 50.0)
+    coef = flexion_coefficients(model.xtx, model.xty, model.yty, 50.0)
     i = int(np.flatnonzero(J.index("l_knee") == ROOTS)[0])
     rest = _body(rng, np.eye(3), _unit([0.0, 0.0, -1.0]))
     learned = float(np.linalg.norm(rest[J.index("l_knee")] - rest[J.index("l_pelvis")]))
     for u in np.eye(3):  # any direction, even one the limb never took: the learned length
-        assert abs(float(np.sqrt(coef[i, 0] + coef[i, 1:] @ u)) - learned) < 0.5
-    assert np.isnan(flexion_coefficients(model.xtx, model.xty, 101.0)).all()  # too few samples
+        assert abs(float(np.sqrt(coef[i, 0] + coef[i, 1:4] @ u)) - learned) < 0.5
+    assert np.isnan(
+        flexion_coefficients(model.xtx, model.xty, model.yty, 101.0)
+    ).all()  # too few samples
 
 
-def _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, noise, lo, hi, cap):  # type: ignore[no-untyped-def]
+def _flexed_reference(
+    cidx, cpos, unary, pred, measured, head, coef, bl, bs, noise, lo, hi, cap, floor_rel, floor_mm
+):  # type: ignore[no-untyped-def]
     tpos = np.full((TOPO.n_joints, 3), np.nan)
     tpos[TOPO.torso] = np.where(measured[TOPO.torso, None], pred[TOPO.torso], np.nan)
     frame = torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
@@ -138,10 +146,12 @@ def _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, noi
             d = cpos[j, a] - pred[q]
             u = frame.T @ (d / np.linalg.norm(d))
             length = np.sqrt(
-                np.clip(coef[i, 0] + coef[i, 1:] @ u, (lo * bl[j]) ** 2, (hi * bl[j]) ** 2)
+                np.clip(coef[i, 0] + coef[i, 1:4] @ u, (lo * bl[j]) ** 2, (hi * bl[j]) ** 2)
             )
             ref = pair_cost(cpos[j, a], sig[0], pred[q], sig[1], bl[j], bs[j], cap)
-            out[j, a] += pair_cost(cpos[j, a], sig[0], pred[q], sig[1], length, bs[j], cap) - ref
+            tol = max(floor_rel * length + floor_mm, 3.0 * coef[i, 4] / (2.0 * length))
+            sd = min(tol / np.sqrt(2.0 * cap), bs[j])
+            out[j, a] += pair_cost(cpos[j, a], sig[0], pred[q], sig[1], length, sd, cap) - ref
     return out
 
 
@@ -158,17 +168,31 @@ def test_flexed_unary_matches_the_pair_costs_it_stands_for(seed: int) -> None:
     bl = rng.uniform(250.0, 500.0, nj)
     bs = rng.uniform(5.0, 30.0, nj)
     coef = np.column_stack([(bl[ROOTS] ** 2) * rng.uniform(0.9, 1.1, ROOTS.shape[0]),
-                            rng.normal(scale=3e4, size=(ROOTS.shape[0], 3))])  # fmt: skip
+                            rng.normal(scale=3e4, size=(ROOTS.shape[0], 3)),
+                            rng.uniform(0.0, 3e4, ROOTS.shape[0])])  # fmt: skip
     coef[rng.random(ROOTS.shape[0]) < 0.25] = np.nan
     csig = np.full((nj, k1), 2.0)
     measured = rng.random(nj) < 0.8
     want = _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, 2.0, 0.65, 1.5,
-                             4.5)  # fmt: skip
+                             4.5, 0.07, 10.0)  # fmt: skip
     got = unary.copy()
     flexed_unary(cidx, cpos, csig, got, pred, measured, head, TOPO.parents, TOPO.torso,
                  TOPO.chir_left, TOPO.chir_right, np.eye(3), ROOTS, coef, bl, bs, 2.0, 0.65, 1.5,
-                 4.5)  # fmt: skip
+                 4.5, 0.07, 10.0)  # fmt: skip
     np.testing.assert_allclose(got, want, atol=1e-9)
     others = np.ones(nj, np.bool_)
     others[ROOTS] = False
     np.testing.assert_array_equal(got[others], unary[others])
+
+
+def test_the_fits_residual_is_the_spread_of_the_distance_at_a_given_direction() -> None:
+    """Noise-free geometry fits exactly; 5 mm of noise on the knee marker shows as ~5 mm."""
+    rng = np.random.default_rng(3)
+    walk = [_unit([rng.normal(0, 0.1), np.sin(a), -np.cos(a)]) for a in rng.uniform(-0.6, 0.6, 400)]
+    i = int(np.flatnonzero(J.index("l_knee") == ROOTS)[0])
+    exact = _fit(rng, walk)
+    rms = flexion_coefficients(exact.xtx, exact.xty, exact.yty, 1.0)[i, 4]
+    assert rms / (2.0 * 450.0) < 2.0  # mm of distance: the ridge's bias only
+    noisy = _fit(rng, walk, noise_mm=5.0)
+    rms = flexion_coefficients(noisy.xtx, noisy.xty, noisy.yty, 1.0)[i, 4]
+    assert 3.5 < rms / (2.0 * 450.0) < 6.5
