@@ -20,7 +20,7 @@ marker on the thigh of a hidden knee pays for its short distance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -49,11 +49,17 @@ class FlexionModel:
     xtx: FloatArray
     xty: FloatArray
     yty: FloatArray
+    # this frame's (:meth:`RobustTracker._tracking_problem`): the fit, the joints measured last
+    # frame, the trunk frame
+    coef: FloatArray = field(default_factory=lambda: np.full((0, 5), np.nan))
+    measured: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
+    frame: FloatArray = field(default_factory=lambda: np.eye(3))
 
     @classmethod
     def empty(cls, bones: IntArray) -> FlexionModel:
         r = bones.shape[0]
-        return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)), np.zeros(r))
+        return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)), np.zeros(r),
+                   np.full((r, 5), np.nan))  # fmt: skip
 
 
 def limb_root_bones(parents: IntArray, torso: IntArray) -> IntArray:
@@ -184,6 +190,51 @@ def flexion_coefficients(
 
 
 @numba.njit(cache=True)
+def flexion_frame(
+    pred: FloatArray,
+    measured: BoolArray,
+    head: FloatArray,
+    torso: IntArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+) -> FloatArray:
+    """This frame's trunk frame for the fit: that of the predictions of the torso joints
+    ``measured`` (J,) last frame (a torso predicted through a gap drifts)."""
+    use = np.zeros(pred.shape[0], np.bool_)
+    for t in range(torso.shape[0]):
+        use[torso[t]] = measured[torso[t]] and np.isfinite(pred[torso[t], 0])
+    return trunk_frame(head, pred, use, torso, left, right, fallback)
+
+
+@numba.njit(cache=True)
+def _at_direction(
+    coef: FloatArray,
+    d: FloatArray,
+    n: float,
+    frame: FloatArray,
+    bone_len: float,
+    bone_sig: float,
+    lo_rel: float,
+    hi_rel: float,
+    floor_rel: float,
+    floor_mm: float,
+    cap: float,
+) -> tuple[float, float]:
+    """(length, sigma) mm of a bone whose fit is ``coef`` (5,) along ``d`` (3,) of norm ``n``.
+
+    The length is clipped to ``lo_rel..hi_rel`` of the learned one; the sigma is the fit's own
+    spread (its rms in d^2 over 2 L: d(d^2) = 2 L dd) on the learned lengths' floor, never wider
+    than the learned sigma (which holds every flexion the bone went through)."""
+    l2 = coef[0]
+    for k in range(3):
+        l2 += coef[k + 1] * (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
+    length = np.sqrt(min(max(l2, (lo_rel * bone_len) ** 2), (hi_rel * bone_len) ** 2))
+    sd = max(floor_rel * length + floor_mm, 1.5 * coef[4] / length) / np.sqrt(2.0 * cap)
+    return length, min(sd, bone_sig)
+
+
+@numba.njit(cache=True)
 def flexed_unary(
     cidx: IntArray,
     cpos: FloatArray,
@@ -191,12 +242,8 @@ def flexed_unary(
     unary: FloatArray,
     pred: FloatArray,
     measured: BoolArray,
-    head: FloatArray,
+    frame: FloatArray,
     parents: IntArray,
-    torso: IntArray,
-    left: IntArray,
-    right: IntArray,
-    fallback: FloatArray,
     bones: IntArray,
     coef: FloatArray,
     bone_len: FloatArray,
@@ -211,25 +258,17 @@ def flexed_unary(
     """Re-price each limb-root bone candidate at its direction's length, in place.
 
     ``unary`` (J, K1) of a candidate of bone ``bones[i]`` gains its bone cost against the parent's
-    prediction at the fitted length (clipped to ``lo_rel..hi_rel`` of the learned one) minus the
-    same cost at the learned length, which the solver charges: the sum is the bone cost at the
-    direction's length wherever the parent takes the marker it is predicted at. Only joints
-    ``measured`` (J,) last frame count: the trunk frame is the one of their predictions, and a
-    bone whose parent was not measured keeps its learned length (a torso predicted through a
-    long gap drifts, and so would the directions)."""
-    nj = parents.shape[0]
-    use = np.zeros(nj, np.bool_)
-    for t in range(torso.shape[0]):
-        use[torso[t]] = measured[torso[t]] and np.isfinite(pred[torso[t], 0])
-    frame = trunk_frame(head, pred, use, torso, left, right, fallback)
+    prediction at the direction's length and sigma (:func:`_at_direction`, ``frame`` from
+    :func:`flexion_frame`) minus the same cost at the learned length, which the solver charges:
+    the sum is the bone cost at the direction's length wherever the parent takes the marker it is
+    predicted at. A bone whose parent was not ``measured`` (J,) last frame keeps its learned
+    length (its prediction drifts, and so would the directions)."""
     k1 = cidx.shape[1]
     for i in range(bones.shape[0]):
         j = bones[i]
         q = parents[j]
-        if not np.isfinite(coef[i, 0]) or not use[q]:
+        if not np.isfinite(coef[i, 0]) or not measured[q]:
             continue
-        lo = (lo_rel * bone_len[j]) ** 2
-        hi = (hi_rel * bone_len[j]) ** 2
         for a in range(1, k1):
             if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
                 continue
@@ -237,17 +276,47 @@ def flexed_unary(
             n = np.sqrt(np.sum(d * d))
             if n < 1e-6:
                 continue
-            l2 = coef[i, 0]
-            for k in range(3):
-                uk = (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
-                l2 += coef[i, k + 1] * uk
-            length = np.sqrt(min(max(l2, lo), hi))
+            length, sd = _at_direction(coef[i], d, n, frame, bone_len[j], bone_sig[j], lo_rel,
+                                       hi_rel, floor_rel, floor_mm, cap)  # fmt: skip
             s2 = bone_sig[j] ** 2 + csig[j, a] ** 2 + noise * noise
-            # The fit's own spread (its rms in d^2 over 2 L: d(d^2) = 2 L dd), on the learned
-            # lengths' floor, never wider than the learned sigma.
-            sd = max(floor_rel * length + floor_mm, 1.5 * coef[i, 4] / length) / np.sqrt(2.0 * cap)
-            sd = min(sd, bone_sig[j])
             s2d = sd * sd + csig[j, a] ** 2 + noise * noise
             e_dir = n - length
             e_ref = n - bone_len[j]
             unary[j, a] += min(0.5 * e_dir * e_dir / s2d, cap) - min(0.5 * e_ref * e_ref / s2, cap)
+
+
+@numba.njit(cache=True)
+def flexed_bones(
+    midx: IntArray,
+    markers: FloatArray,
+    measured: BoolArray,
+    frame: FloatArray,
+    parents: IntArray,
+    bones: IntArray,
+    coef: FloatArray,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    lo_rel: float,
+    hi_rel: float,
+    cap: float,
+    floor_rel: float,
+    floor_mm: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(J,) bone lengths and sigmas for the structural cost of labeling ``midx`` (J,): copies of
+    ``bone_len``, ``bone_sig`` with each limb-root bone whose both ends ``midx`` labels (and
+    whose parent was ``measured`` last frame) at its direction's length and sigma, as the
+    tracking solve prices it (:func:`flexed_unary`)."""
+    bl = bone_len.copy()
+    bs = bone_sig.copy()
+    for i in range(bones.shape[0]):
+        j = bones[i]
+        q = parents[j]
+        if not np.isfinite(coef[i, 0]) or not measured[q] or midx[j] < 0 or midx[q] < 0:
+            continue
+        d = markers[midx[j]] - markers[midx[q]]
+        n = np.sqrt(np.sum(d * d))
+        if n < 1e-6:
+            continue
+        bl[j], bs[j] = _at_direction(coef[i], d, n, frame, bone_len[j], bone_sig[j], lo_rel,
+                                     hi_rel, floor_rel, floor_mm, cap)  # fmt: skip
+    return bl, bs

@@ -54,8 +54,10 @@ from service.tracking.robust.confidence import (
 )
 from service.tracking.robust.flexion import (
     FlexionModel,
+    flexed_bones,
     flexed_unary,
     flexion_coefficients,
+    flexion_frame,
     learn_flexion,
     limb_root_bones,
 )
@@ -665,10 +667,12 @@ class RobustTracker:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip
         fx = subj.flexion
-        coef = flexion_coefficients(fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate)
-        flexed_unary(cidx, cpos, csig, unary, pred, m.seen_t >= m.t, head_pos, tp.parents,
-                     tp.torso, tp.chir_left, tp.chir_right, subj.yaw, fx.bones, coef, bl, bs,
-                     p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap,
+        fx.coef = flexion_coefficients(fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate)
+        fx.measured = m.seen_t >= m.t
+        fx.frame = flexion_frame(pred, fx.measured, head_pos, tp.torso, tp.chir_left,
+                                 tp.chir_right, subj.yaw)  # fmt: skip
+        flexed_unary(cidx, cpos, csig, unary, pred, fx.measured, fx.frame, tp.parents, fx.bones,
+                     fx.coef, bl, bs, p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap,
                      p.bone_floor_rel, p.bone_floor_mm)  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
@@ -948,11 +952,18 @@ class RobustTracker:
         head_pos: FloatArray,
         axis: FloatArray,
     ) -> float:
-        p, t = self.params, self.topo
+        p, t, fx = self.params, self.topo, subj.flexion
+        # Limb-root bones at their direction's length, as the tracking solve prices them: an
+        # upright re-identification in CMU 85_02's handspring gave a hidden knee the right
+        # shoulder's marker, a trunk diagonal as long as a thigh but pointing up the trunk.
+        bl, bs = flexed_bones(midx, markers, fx.measured, fx.frame, t.parents, fx.bones, fx.coef,
+                              subj.bones.mean, subj.bones.sigma(p), p.prior_range[0],
+                              p.prior_range[1], p.pair_cap, p.bone_floor_rel,
+                              p.bone_floor_mm)  # fmt: skip
         cost: float = total_labeling_cost(
             t.parents, t.pair_a, t.pair_b, t.chir_left, t.chir_right, midx, markers, pred, sig,
-            head_pos, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
-            subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap,
+            head_pos, p.noise_mm, bl, bs, subj.pairs.mean, subj.pairs.sigma(p), axis,
+            p.chirality_cost, p.pair_cap,
         )  # fmt: skip
         return cost
 

@@ -8,8 +8,10 @@ import pytest
 from service.tracking.robust.chains import pair_cost
 from service.tracking.robust.flexion import (
     FlexionModel,
+    flexed_bones,
     flexed_unary,
     flexion_coefficients,
+    flexion_frame,
     learn_flexion,
     limb_root_bones,
     trunk_frame,
@@ -128,31 +130,25 @@ def test_a_limb_that_never_moved_keeps_its_learned_length() -> None:
     ).all()  # too few samples
 
 
-def _flexed_reference(
-    cidx, cpos, unary, pred, measured, head, coef, bl, bs, noise, lo, hi, cap, floor_rel, floor_mm
-):  # type: ignore[no-untyped-def]
+def _at_direction_reference(coef, d, frame, bl, bs, lo, hi, cap, floor_rel, floor_mm):  # type: ignore[no-untyped-def]
+    u = frame.T @ (d / np.linalg.norm(d))
+    length = np.sqrt(np.clip(coef[0] + coef[1:4] @ u, (lo * bl) ** 2, (hi * bl) ** 2))
+    tol = max(floor_rel * length + floor_mm, 3.0 * coef[4] / (2.0 * length))
+    return length, min(tol / np.sqrt(2.0 * cap), bs)
+
+
+def _frame_reference(pred, measured, head):  # type: ignore[no-untyped-def]
     tpos = np.full((TOPO.n_joints, 3), np.nan)
     tpos[TOPO.torso] = np.where(measured[TOPO.torso, None], pred[TOPO.torso], np.nan)
-    frame = torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
-    out = unary.copy()
-    sig = np.full(2, noise)
-    for i, j in enumerate(ROOTS):
-        q = TOPO.parents[j]
-        if not np.isfinite(coef[i, 0]) or not measured[q]:
-            continue
-        for a in range(1, cidx.shape[1]):
-            if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
-                continue
-            d = cpos[j, a] - pred[q]
-            u = frame.T @ (d / np.linalg.norm(d))
-            length = np.sqrt(
-                np.clip(coef[i, 0] + coef[i, 1:4] @ u, (lo * bl[j]) ** 2, (hi * bl[j]) ** 2)
-            )
-            ref = pair_cost(cpos[j, a], sig[0], pred[q], sig[1], bl[j], bs[j], cap)
-            tol = max(floor_rel * length + floor_mm, 3.0 * coef[i, 4] / (2.0 * length))
-            sd = min(tol / np.sqrt(2.0 * cap), bs[j])
-            out[j, a] += pair_cost(cpos[j, a], sig[0], pred[q], sig[1], length, sd, cap) - ref
-    return out
+    return torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
+
+
+def _random_fit(rng: np.random.Generator, bl: np.ndarray) -> np.ndarray:
+    coef = np.column_stack([(bl[ROOTS] ** 2) * rng.uniform(0.9, 1.1, ROOTS.shape[0]),
+                            rng.normal(scale=3e4, size=(ROOTS.shape[0], 3)),
+                            rng.uniform(0.0, 3e4, ROOTS.shape[0])])  # fmt: skip
+    coef[rng.random(ROOTS.shape[0]) < 0.25] = np.nan
+    return coef
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -167,22 +163,57 @@ def test_flexed_unary_matches_the_pair_costs_it_stands_for(seed: int) -> None:
     head = rng.normal(scale=400.0, size=3)
     bl = rng.uniform(250.0, 500.0, nj)
     bs = rng.uniform(5.0, 30.0, nj)
-    coef = np.column_stack([(bl[ROOTS] ** 2) * rng.uniform(0.9, 1.1, ROOTS.shape[0]),
-                            rng.normal(scale=3e4, size=(ROOTS.shape[0], 3)),
-                            rng.uniform(0.0, 3e4, ROOTS.shape[0])])  # fmt: skip
-    coef[rng.random(ROOTS.shape[0]) < 0.25] = np.nan
+    coef = _random_fit(rng, bl)
     csig = np.full((nj, k1), 2.0)
     measured = rng.random(nj) < 0.8
-    want = _flexed_reference(cidx, cpos, unary, pred, measured, head, coef, bl, bs, 2.0, 0.65, 1.5,
-                             4.5, 0.07, 10.0)  # fmt: skip
+    frame = flexion_frame(pred, measured, head, TOPO.torso, TOPO.chir_left, TOPO.chir_right,
+                          np.eye(3))  # fmt: skip
+    np.testing.assert_allclose(frame, _frame_reference(pred, measured, head), atol=1e-12)
+    want = unary.copy()
+    for i, j in enumerate(ROOTS):
+        q = TOPO.parents[j]
+        if not np.isfinite(coef[i, 0]) or not measured[q]:
+            continue
+        for a in range(1, k1):
+            if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
+                continue
+            length, sd = _at_direction_reference(coef[i], cpos[j, a] - pred[q], frame, bl[j],
+                                                 bs[j], 0.65, 1.5, 4.5, 0.07, 10.0)  # fmt: skip
+            ref = pair_cost(cpos[j, a], 2.0, pred[q], 2.0, bl[j], bs[j], 4.5)
+            want[j, a] += pair_cost(cpos[j, a], 2.0, pred[q], 2.0, length, sd, 4.5) - ref
     got = unary.copy()
-    flexed_unary(cidx, cpos, csig, got, pred, measured, head, TOPO.parents, TOPO.torso,
-                 TOPO.chir_left, TOPO.chir_right, np.eye(3), ROOTS, coef, bl, bs, 2.0, 0.65, 1.5,
-                 4.5, 0.07, 10.0)  # fmt: skip
+    flexed_unary(cidx, cpos, csig, got, pred, measured, frame, TOPO.parents, ROOTS, coef, bl, bs,
+                 2.0, 0.65, 1.5, 4.5, 0.07, 10.0)  # fmt: skip
     np.testing.assert_allclose(got, want, atol=1e-9)
     others = np.ones(nj, np.bool_)
     others[ROOTS] = False
     np.testing.assert_array_equal(got[others], unary[others])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_flexed_bones_price_a_labeling_as_the_tracking_solve_does(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    nj = TOPO.n_joints
+    markers = rng.normal(scale=400.0, size=(12, 3))
+    midx = rng.integers(-1, 12, size=nj)
+    bl = rng.uniform(250.0, 500.0, nj)
+    bs = rng.uniform(5.0, 30.0, nj)
+    coef = _random_fit(rng, bl)
+    measured = rng.random(nj) < 0.8
+    frame = _frame_reference(rng.normal(scale=400.0, size=(nj, 3)), measured, np.zeros(3))
+    midx[ROOTS[0]] = midx[TOPO.parents[ROOTS[0]]]  # one bone with both ends on one marker
+    want_l, want_s = bl.copy(), bs.copy()
+    for i, j in enumerate(ROOTS):
+        q = TOPO.parents[j]
+        both = midx[j] >= 0 and midx[q] >= 0 and midx[j] != midx[q]
+        if np.isfinite(coef[i, 0]) and measured[q] and both:
+            want_l[j], want_s[j] = _at_direction_reference(
+                coef[i], markers[midx[j]] - markers[midx[q]], frame, bl[j], bs[j], 0.65, 1.5,
+                4.5, 0.07, 10.0)  # fmt: skip
+    got_l, got_s = flexed_bones(midx, markers, measured, frame, TOPO.parents, ROOTS, coef, bl, bs,
+                                0.65, 1.5, 4.5, 0.07, 10.0)  # fmt: skip
+    np.testing.assert_allclose(got_l, want_l, atol=1e-9)
+    np.testing.assert_allclose(got_s, want_s, atol=1e-9)
 
 
 def test_the_fits_residual_is_the_spread_of_the_distance_at_a_given_direction() -> None:

@@ -447,6 +447,12 @@ _REAL_CASES = {
     # limb-root bone is priced at the length its direction fit gives (`flexion.py`).
     "a-returning-knee-is-priced-at-its-directions-length": (
         "cmu_85_12", "occlusion", 2, 8.0, None, 0.99),
+    # CMU 85_02's handspring, 120 Hz: a re-identification move gave the hidden left knee the
+    # right shoulder's marker (a trunk diagonal as long as a thigh) and the torso unravelled for
+    # 1.5 s (94.5 %). The moves are priced with the limb-root bones at their direction's length,
+    # and a thigh pointing up the trunk is far too long.
+    "a-re-identification-move-prices-limb-roots-at-their-directions-length": (
+        "cmu_85_02", "occlusion", 3, 8.0, None, 0.975),
 }  # fmt: skip
 
 
