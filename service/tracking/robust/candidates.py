@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from service.tracking.robust.bones import length_sigma
 from service.tracking.robust.chains import pair_cost
+from service.tracking.robust.flexion import flexion_prices
 from service.tracking.robust.prediction import keep_bones, predict_joints
 
 FloatArray = NDArray[np.float64]
@@ -388,17 +389,41 @@ def tracking_problem(
     cap: float,
     untracked_before: float,
     blocked: BoolArray,
+    torso: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    flex_bones: IntArray,
+    flex_xtx: FloatArray,
+    flex_xty: FloatArray,
+    flex_yty: FloatArray,
+    flex_min_count: float,
+    prior_lo: float,
+    prior_hi: float,
 ) -> tuple[
-    IntArray, FloatArray, FloatArray, FloatArray, BoolArray, FloatArray, FloatArray, bool, bool
+    IntArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    BoolArray,
+    FloatArray,
+    FloatArray,
+    bool,
+    bool,
+    FloatArray,
+    BoolArray,
+    FloatArray,
 ]:
     """A tracked subject's problem in one call: the prediction
-    (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`) and
-    the grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma; a
-    length never measured guessed from the two bones' triangle).
+    (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`), the
+    grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma; a length
+    never measured guessed from the two bones' triangle) and the limb-root bones at their
+    direction's length (:func:`flexion.flexion_prices`, lengths clipped to ``prior_lo..prior_hi``
+    of the learned ones).
 
     Returns cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
-    (J,), whether a joint measured before is occluded now, and whether a joint has no track
-    (``seen_t`` before ``untracked_before``).
+    (J,), whether a joint measured before is occluded now, whether a joint has no track
+    (``seen_t`` before ``untracked_before``), and the direction fit's coefficients, joints
+    measured last frame and trunk frame.
     """
     pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known, head_pos,
                                      head_rot, yaw, parents, reach, damping_s, long_gap_s, sig0,
@@ -427,7 +452,13 @@ def tracking_problem(
     for j in range(seen_t.shape[0]):
         occluded = occluded or (np.isfinite(seen_t[j]) and not recent[j])
         untracked = untracked or seen_t[j] < untracked_before
-    return cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked
+    coef, measured, frame = flexion_prices(
+        cidx, cpos, csig, unary, pred, seen_t, t_prev, head_pos, parents, torso, chir_left,
+        chir_right, yaw, flex_bones, flex_xtx, flex_xty, flex_yty, flex_min_count, bone_len,
+        bone_sig, noise_mm, prior_lo, prior_hi, cap, floor_rel, floor_mm,
+    )  # fmt: skip
+    return (cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked, coef, measured,
+            frame)  # fmt: skip
 
 
 @numba.njit(cache=True)

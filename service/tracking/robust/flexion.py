@@ -168,6 +168,36 @@ def learn_flexion(
 
 
 @numba.njit(cache=True)
+def _solve_spd(m: FloatArray, b: FloatArray) -> FloatArray:
+    """``m^-1 b`` for a small symmetric positive definite ``m`` (Cholesky; LAPACK's call costs
+    more than the solve at 4 x 4)."""
+    k = m.shape[0]
+    low = np.zeros((k, k))
+    for r in range(k):
+        for c in range(r + 1):
+            acc = m[r, c]
+            for q in range(c):
+                acc -= low[r, q] * low[c, q]
+            if r == c:
+                low[r, r] = np.sqrt(max(acc, 1e-300))
+            else:
+                low[r, c] = acc / low[c, c]
+    y = np.empty(k)
+    for r in range(k):
+        acc = b[r]
+        for q in range(r):
+            acc -= low[r, q] * y[q]
+        y[r] = acc / low[r, r]
+    x = np.empty(k)
+    for r in range(k - 1, -1, -1):
+        acc = y[r]
+        for q in range(r + 1, k):
+            acc -= low[q, r] * x[q]
+        x[r] = acc / low[r, r]
+    return x
+
+
+@numba.njit(cache=True)
 def flexion_coefficients(
     xtx: FloatArray, xty: FloatArray, yty: FloatArray, min_count: float
 ) -> FloatArray:
@@ -182,7 +212,7 @@ def flexion_coefficients(
         m = xtx[i].copy()
         for k in range(1, 4):
             m[k, k] += RIDGE_PER_SAMPLE * n
-        c = np.linalg.solve(m, xty[i])
+        c = _solve_spd(m, xty[i])
         out[i, :4] = c
         rss = yty[i] - 2.0 * np.sum(c * xty[i]) + np.sum(c * (xtx[i] @ c))
         out[i, 4] = np.sqrt(max(rss, 0.0) / n)
@@ -320,3 +350,43 @@ def flexed_bones(
         bl[j], bs[j] = _at_direction(coef[i], d, n, frame, bone_len[j], bone_sig[j], lo_rel,
                                      hi_rel, floor_rel, floor_mm, cap)  # fmt: skip
     return bl, bs
+
+
+@numba.njit(cache=True)
+def flexion_prices(
+    cidx: IntArray,
+    cpos: FloatArray,
+    csig: FloatArray,
+    unary: FloatArray,
+    pred: FloatArray,
+    seen_t: FloatArray,
+    t_prev: float,
+    head: FloatArray,
+    parents: IntArray,
+    torso: IntArray,
+    left: IntArray,
+    right: IntArray,
+    fallback: FloatArray,
+    bones: IntArray,
+    xtx: FloatArray,
+    xty: FloatArray,
+    yty: FloatArray,
+    min_count: float,
+    bone_len: FloatArray,
+    bone_sig: FloatArray,
+    noise: float,
+    lo_rel: float,
+    hi_rel: float,
+    cap: float,
+    floor_rel: float,
+    floor_mm: float,
+) -> tuple[FloatArray, BoolArray, FloatArray]:
+    """One frame's fit, the joints measured last frame (``seen_t`` at ``t_prev``), the trunk
+    frame and :func:`flexed_unary` in one compiled call (each call from Python costs more than
+    its work here); returns ``(coef, measured, frame)`` for :func:`flexed_bones`."""
+    coef = flexion_coefficients(xtx, xty, yty, min_count)
+    measured = seen_t >= t_prev
+    frame = flexion_frame(pred, measured, head, torso, left, right, fallback)
+    flexed_unary(cidx, cpos, csig, unary, pred, measured, frame, parents, bones, coef, bone_len,
+                 bone_sig, noise, lo_rel, hi_rel, cap, floor_rel, floor_mm)  # fmt: skip
+    return coef, measured, frame

@@ -55,9 +55,6 @@ from service.tracking.robust.confidence import (
 from service.tracking.robust.flexion import (
     FlexionModel,
     flexed_bones,
-    flexed_unary,
-    flexion_coefficients,
-    flexion_frame,
     learn_flexion,
     limb_root_bones,
 )
@@ -649,31 +646,25 @@ class RobustTracker:
         subj.yaw = self._yaw(head_rot)  # this frame's, for the prediction and the bookkeeping
         tp, sk = self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
-        cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked = (
-            tracking_problem(
-                markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov, m.offset,
-                m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw, head_sig, tp.parents,
-                tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
-                sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
-                float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
-                p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
-                p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
-                p.pair_cap, t - p.lost_after_s, subj.coexisted,
-            )
+        fx = subj.flexion  # limb-root bones at their direction's length (:mod:`.flexion`)
+        (cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked, fx.coef,
+         fx.measured, fx.frame) = tracking_problem(
+            markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov, m.offset,
+            m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw, head_sig, tp.parents,
+            tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
+            sk.flex, p.damping_s, p.long_gap_s, p.prediction_sigma0(dt), p.speed_typ_mm_s,
+            float(dt), p.noise_mm, p.growth_cap, p.gate_sigmas, p.gate_extra(dt), p.miss_cost,
+            p.unary_cap, p.id_bonus, p.kmax_track, 2.0 - p.id_bonus, KEEP_BONES_ITERATIONS,
+            p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
+            p.pair_cap, t - p.lost_after_s, subj.coexisted, tp.torso, tp.chir_left, tp.chir_right,
+            fx.bones, fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate, p.prior_range[0],
+            p.prior_range[1],
         )  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         if any_occluded and subj.coexist_ids.shape[0]:
             forbid_coexisting(cidx, unary, recent, subj.motion.seen_t, ids, subj.coexist_ids,
                               subj.coexist_bits)  # fmt: skip
-        fx = subj.flexion
-        fx.coef = flexion_coefficients(fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate)
-        fx.measured = m.seen_t >= m.t
-        fx.frame = flexion_frame(pred, fx.measured, head_pos, tp.torso, tp.chir_left,
-                                 tp.chir_right, subj.yaw)  # fmt: skip
-        flexed_unary(cidx, cpos, csig, unary, pred, fx.measured, fx.frame, tp.parents, fx.bones,
-                     fx.coef, bl, bs, p.noise_mm, p.prior_range[0], p.prior_range[1], p.pair_cap,
-                     p.bone_floor_rel, p.bone_floor_mm)  # fmt: skip
         if any_untracked:  # some joint without a track
             self._wait_if_ambiguous(subj, cidx, cpos, unary, pred, sig, recent, t)
         prob = Problem(cidx, cpos, csig, unary, bl, bs, subj.pairs.mean, subj.pairs.sigma(p),

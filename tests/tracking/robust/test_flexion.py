@@ -7,6 +7,7 @@ import pytest
 
 from service.tracking.robust.chains import pair_cost
 from service.tracking.robust.flexion import (
+    RIDGE_PER_SAMPLE,
     FlexionModel,
     flexed_bones,
     flexed_unary,
@@ -227,3 +228,25 @@ def test_the_fits_residual_is_the_spread_of_the_distance_at_a_given_direction() 
     noisy = _fit(rng, walk, noise_mm=5.0)
     rms = flexion_coefficients(noisy.xtx, noisy.xty, noisy.yty, 1.0)[i, 4]
     assert 3.5 < rms / (2.0 * 450.0) < 6.5
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_fit_is_the_ridge_least_squares_solution(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    r = ROOTS.shape[0]
+    n = rng.integers(20, 400, size=r)
+    xs = [np.column_stack([np.ones(k), rng.normal(size=(k, 3))]) for k in n]
+    ys = [rng.uniform(5e4, 3e5, size=k) for k in n]
+    xtx = np.stack([x.T @ x for x in xs])
+    xty = np.stack([x.T @ y for x, y in zip(xs, ys, strict=True)])
+    yty = np.array([y @ y for y in ys])
+    got = flexion_coefficients(xtx, xty, yty, 100.0)
+    for i in range(r):
+        if n[i] < 100:
+            assert np.isnan(got[i]).all()
+            continue
+        ridge = np.diag([0.0, 1.0, 1.0, 1.0]) * RIDGE_PER_SAMPLE * n[i]
+        c = np.linalg.solve(xtx[i] + ridge, xty[i])
+        np.testing.assert_allclose(got[i, :4], c, rtol=1e-9, atol=1e-6)
+        rms = np.sqrt(np.mean((ys[i] - xs[i] @ c) ** 2))
+        np.testing.assert_allclose(got[i, 4], rms, rtol=1e-6)

@@ -210,6 +210,7 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         tracking_candidates,
         tracking_problem,
     )
+    from service.tracking.robust.flexion import flexion_prices
     from service.tracking.robust.prediction import predict_joints
 
     calls = 0
@@ -220,7 +221,8 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
          head_pos, head_rot, yaw, head_sig, parents, cstart, clist, gp, reach, bl, bs, sk_len,
          sk_var, sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s,
          gate_x, miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
-         untracked_before, blocked) = a  # fmt: skip
+         untracked_before, blocked, torso, left, right, fbones, xtx, xty, yty, fmin, lo,
+         hi) = a  # fmt: skip
         seen_t_before = seen_t.copy()
         got = tracking_problem(*a)
         pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known,
@@ -234,8 +236,13 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         ssig = length_sigma(sk_len, sk_var, sk_count, sk_flex, frel, fmm, grel, gmm, cap)
         skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, gp, sk_len, ssig,
                       sk_count > 0, noise, dangle, cap)  # fmt: skip
+        coef, measured, frame = flexion_prices(
+            cidx, cpos, csig, unary, pred, seen_t, t_prev, head_pos, parents, torso, left, right,
+            yaw, fbones, xtx, xty, yty, fmin, bl, bs, noise, lo, hi, cap, frel, fmm)  # fmt: skip
         want = (cidx, cpos, csig, unary, recent, pred, sig)
         for g, w in zip(got[:7], want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        for g, w in zip(got[9:], (coef, measured, frame), strict=True):
             np.testing.assert_array_equal(g, w)
         assert got[7] == bool((np.isfinite(seen_t_before) & ~recent).any())
         assert got[8] == bool(seen_t_before.min() < untracked_before)
