@@ -14,6 +14,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from service.tracking.robust.flexion import flexed_bones
 from service.tracking.robust.reid import id_bits
 from service.tracking.robust.solver import labeling_cost
 
@@ -236,10 +237,22 @@ def total_labeling_cost(
     axis: FloatArray,
     chir_weight: float,
     cap: float,
+    measured: BoolArray,
+    frame: FloatArray,
+    flex_bones: IntArray,
+    flex_coef: FloatArray,
+    prior_lo: float,
+    prior_hi: float,
+    floor_rel: float,
+    floor_mm: float,
 ) -> float:
     """The state-free structural cost of labeling ``midx`` (J,) (marker index, -1 unseen):
     seen joints at their markers (std ``noise_mm``), unseen ones at ``pred`` (std ``sig``),
-    the head at ``head_pos``; the sum of :func:`labeling_cost`."""
+    the head at ``head_pos``; the sum of :func:`labeling_cost`, with the limb-root bones at
+    their direction's length (:func:`flexion.flexed_bones`), as the tracking solve prices them."""
+    bone_len, bone_sig = flexed_bones(midx, markers, measured, frame, parents, flex_bones,
+                                      flex_coef, bone_len, bone_sig, prior_lo, prior_hi, cap,
+                                      floor_rel, floor_mm)  # fmt: skip
     nj = parents.shape[0]
     seen = np.empty(nj, np.bool_)
     pos = np.empty((nj, 3))

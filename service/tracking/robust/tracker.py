@@ -54,8 +54,6 @@ from service.tracking.robust.confidence import (
 )
 from service.tracking.robust.flexion import (
     FlexionModel,
-    flexed_bones,
-    learn_flexion,
     limb_root_bones,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
@@ -844,6 +842,7 @@ class RobustTracker:
         # labels the same way: a swap that tracking keeps, ankle/foot, must not teach the bones
         # its own lengths), track age and confidence: one compiled pass.
         m, tp, bn, pr, sk = subj.motion, self.topo, subj.bones, subj.pairs, subj.skips
+        fx = subj.flexion
         rate = self.rate
         if self._alpha[0] != rate:
             self._alpha = (rate, p.learn_alpha(rate))
@@ -857,13 +856,11 @@ class RobustTracker:
                 sk.var, sk.count, sk.flex, subj.streak, axis, subj.coasting, p.damping_s,
                 max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel,
                 p.symmetry_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
-                p.long_gap_s, KEEP_BONES_ITERATIONS,
+                p.long_gap_s, KEEP_BONES_ITERATIONS, tp.torso, subj.agree, fx.bones, fx.xtx,
+                fx.xty, fx.yty,
             )
         )  # fmt: skip
         m.pos = pos
-        fx = subj.flexion
-        learn_flexion(midx, markers, subj.agree, head_pos, tp.parents, tp.torso, tp.chir_left,
-                      tp.chir_right, subj.yaw, fx.bones, fx.xtx, fx.xty, fx.yty)  # fmt: skip
         remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
         m.t = t
         sk._sigma = None
@@ -947,14 +944,12 @@ class RobustTracker:
         # Limb-root bones at their direction's length, as the tracking solve prices them: an
         # upright re-identification in CMU 85_02's handspring gave a hidden knee the right
         # shoulder's marker, a trunk diagonal as long as a thigh but pointing up the trunk.
-        bl, bs = flexed_bones(midx, markers, fx.measured, fx.frame, t.parents, fx.bones, fx.coef,
-                              subj.bones.mean, subj.bones.sigma(p), p.prior_range[0],
-                              p.prior_range[1], p.pair_cap, p.bone_floor_rel,
-                              p.bone_floor_mm)  # fmt: skip
         cost: float = total_labeling_cost(
             t.parents, t.pair_a, t.pair_b, t.chir_left, t.chir_right, midx, markers, pred, sig,
-            head_pos, p.noise_mm, bl, bs, subj.pairs.mean, subj.pairs.sigma(p), axis,
-            p.chirality_cost, p.pair_cap,
+            head_pos, p.noise_mm, subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean,
+            subj.pairs.sigma(p), axis, p.chirality_cost, p.pair_cap, fx.measured, fx.frame,
+            fx.bones, fx.coef, p.prior_range[0], p.prior_range[1], p.bone_floor_rel,
+            p.bone_floor_mm,
         )  # fmt: skip
         return cost
 

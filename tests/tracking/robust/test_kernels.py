@@ -505,6 +505,7 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
     from service.tracking.robust.bones import LengthModel, distances
     from service.tracking.robust.bookkeeping import take_labeling
     from service.tracking.robust.confidence import joint_confidence
+    from service.tracking.robust.flexion import FlexionModel, learn_flexion, limb_root_bones
     from service.tracking.robust.params import Params
     from service.tracking.robust.prediction import MotionModel, keep_bones
 
@@ -521,6 +522,9 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         for n in (nj, 1, nj)
     ]
     mb, lengths_b = copy.deepcopy(ma), copy.deepcopy(lengths_a)
+    fa = FlexionModel.empty(limb_root_bones(par, topo.torso))
+    fb = copy.deepcopy(fa)
+    assert fa.bones.shape[0] > 0
     streak_a = np.zeros(nj, np.int64)
     streak_b = streak_a.copy()
     t = 0.0
@@ -568,8 +572,13 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
             ba.mean, ba.var, ba.count, ba.flex, pa.mean, pa.var, pa.count, pa.flex, sa.mean,
             sa.var, sa.count, sa.flex, streak_a, axis, coasting, p.damping_s, max(alpha, 0.05),
             alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.noise_mm,
-            p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2,
+            p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2, topo.torso, agree,
+            fa.bones, fa.xtx, fa.xty, fa.yty,
         )  # fmt: skip
+        learn_flexion(midx, markers, agree, head, par, topo.torso, topo.chir_left,
+                      topo.chir_right, yaw, fb.bones, fb.xtx, fb.xty, fb.yty)  # fmt: skip
+        for name in ("xtx", "xty", "yty"):
+            np.testing.assert_array_equal(getattr(fa, name), getattr(fb, name), err_msg=name)
         ma.pos, ma.t = pos, t
         assert any_seen == bool(seen[1:].any())
         for name in ("pos", "vel", "seen_pos", "seen_t", "innov", "offset", "known", "last_id"):
@@ -583,6 +592,7 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
         np.testing.assert_array_equal(conf, want[0])
         np.testing.assert_array_equal(status, want[1])
         assert conf_mean == want[2]
+    assert fa.xtx[:, 0, 0].sum() > 0  # the fit did learn
 
 
 def _exclusive_reference(topo, prob, depth: int):
