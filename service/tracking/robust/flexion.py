@@ -14,8 +14,9 @@ extrapolates to postures it never saw (``python -m bench flexion``: CMU 85_12's 
 the first three quarters, predicted in the squat of the last with an rms error of 24-26 mm,
 against 74-79 mm for one learned length). Until the limb has moved, the ridge keeps ``b`` at 0
 (the learned length). The fit's residual is also the bone's spread at a given direction: a
-knee's learned spread holds all its flexions (CMU 85_12: 33 mm), the fit's about 9 mm, so a spare
-marker on the thigh of a hidden knee pays for its short distance.
+knee's learned spread holds all its flexions (CMU 85_12: 33 mm), the fit's only what the
+direction leaves unexplained, so a spare marker on the thigh of a hidden knee pays for its short
+distance.
 """
 
 from __future__ import annotations
