@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from service.tracking.robust.bones import length_sigma
 from service.tracking.robust.chains import pair_cost
-from service.tracking.robust.flexion import flexion_prices
+from service.tracking.robust.flexion import flexed_unary, flexion_coefficients, flexion_frame
 from service.tracking.robust.prediction import keep_bones, predict_joints
 
 FloatArray = NDArray[np.float64]
@@ -417,7 +417,7 @@ def tracking_problem(
     (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`), the
     grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma; a length
     never measured guessed from the two bones' triangle) and the limb-root bones at their
-    direction's length (:func:`flexion.flexion_prices`, lengths clipped to ``prior_lo..prior_hi``
+    direction's length (:func:`flexion.flexed_unary`, lengths clipped to ``prior_lo..prior_hi``
     of the learned ones).
 
     Returns cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
@@ -452,11 +452,12 @@ def tracking_problem(
     for j in range(seen_t.shape[0]):
         occluded = occluded or (np.isfinite(seen_t[j]) and not recent[j])
         untracked = untracked or seen_t[j] < untracked_before
-    coef, measured, frame = flexion_prices(
-        cidx, cpos, csig, unary, pred, seen_t, t_prev, head_pos, parents, torso, chir_left,
-        chir_right, yaw, flex_bones, flex_xtx, flex_xty, flex_yty, flex_min_count, bone_len,
-        bone_sig, noise_mm, prior_lo, prior_hi, cap, floor_rel, floor_mm,
-    )  # fmt: skip
+    coef = flexion_coefficients(flex_xtx, flex_xty, flex_yty, flex_min_count)
+    measured = seen_t >= t_prev
+    frame = flexion_frame(pred, measured, head_pos, torso, chir_left, chir_right, yaw)
+    flexed_unary(cidx, cpos, csig, unary, pred, measured, frame, parents, flex_bones, coef,
+                 bone_len, bone_sig, noise_mm, prior_lo, prior_hi, cap, floor_rel,
+                 floor_mm)  # fmt: skip
     return (cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked, coef, measured,
             frame)  # fmt: skip
 

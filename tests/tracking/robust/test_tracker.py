@@ -210,7 +210,11 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         tracking_candidates,
         tracking_problem,
     )
-    from service.tracking.robust.flexion import flexion_prices
+    from service.tracking.robust.flexion import (
+        flexed_unary,
+        flexion_coefficients,
+        flexion_frame,
+    )
     from service.tracking.robust.prediction import predict_joints
 
     calls = 0
@@ -236,9 +240,11 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         ssig = length_sigma(sk_len, sk_var, sk_count, sk_flex, frel, fmm, grel, gmm, cap)
         skip_evidence(cidx, cpos, unary, pred, sig, recent, parents, gp, sk_len, ssig,
                       sk_count > 0, noise, dangle, cap)  # fmt: skip
-        coef, measured, frame = flexion_prices(
-            cidx, cpos, csig, unary, pred, seen_t, t_prev, head_pos, parents, torso, left, right,
-            yaw, fbones, xtx, xty, yty, fmin, bl, bs, noise, lo, hi, cap, frel, fmm)  # fmt: skip
+        coef = flexion_coefficients(xtx, xty, yty, fmin)
+        measured = seen_t >= t_prev
+        frame = flexion_frame(pred, measured, head_pos, torso, left, right, yaw)
+        flexed_unary(cidx, cpos, csig, unary, pred, measured, frame, parents, fbones, coef, bl,
+                     bs, noise, lo, hi, cap, frel, fmm)  # fmt: skip
         want = (cidx, cpos, csig, unary, recent, pred, sig)
         for g, w in zip(got[:7], want, strict=True):
             np.testing.assert_array_equal(g, w)
