@@ -828,7 +828,8 @@ class RobustTracker:
         changed = adopt != midx if proposals else None  # nothing proposed: nothing adopted
         if changed is not None and changed.any():
             midx = adopt
-            subj.agree = (midx >= 0) & (fidx == midx)
+            agree = (midx >= 0) & (fidx == midx)  # the lengths learn from the adopted labeling
+            subj.agree = agree
             subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
             subj.motion.vel[changed] = 0.0
             subj.streak[changed] = 0
