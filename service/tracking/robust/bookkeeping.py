@@ -88,7 +88,6 @@ def take_labeling(
     keep_iterations: int,
     # the limb-root bones' direction fit (:func:`flexion.learn_flexion`, updated in place)
     torso: IntArray,
-    flex_agree: BoolArray,
     flex_bones: IntArray,
     flex_xtx: FloatArray,
     flex_xty: FloatArray,
@@ -96,7 +95,7 @@ def take_labeling(
 ) -> tuple[FloatArray, IntArray, FloatArray, IntArray, float, FloatArray, FloatArray, bool]:
     """The bookkeeping of :meth:`RobustTracker._finish_tracking` after the labeling ``midx``
     (J,) (marker index, -1 unseen; the head's entry is ignored) is final. The direction fit
-    learns from the joints ``flex_agree`` (J,) marks.
+    learns from the joints ``agree`` marks, as the lengths do.
 
     Returns the new positions (J, 3), streak (J,), joint confidence (J,), status (J,), mean
     confidence, the bones' and pairs' sigma after learning, and whether a joint other than the
@@ -151,7 +150,7 @@ def take_labeling(
         bone_sig, pair_mean, pair_sig, axis, chir_weight, cap, agree, new_streak,
         commit_frames, seen_t, t, long_gap_s, coasting,
     )  # fmt: skip
-    learn_flexion(midx, markers, flex_agree, head_pos, parents, torso, chir_left, chir_right, yaw,
+    learn_flexion(midx, markers, agree, head_pos, parents, torso, chir_left, chir_right, yaw,
                   flex_bones, flex_xtx, flex_xty, flex_yty)  # fmt: skip
     return pos, new_streak, conf, status, conf_mean, bone_sig, pair_sig, any_seen
 

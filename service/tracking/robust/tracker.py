@@ -857,8 +857,7 @@ class RobustTracker:
                 sk.var, sk.count, sk.flex, subj.streak, axis, subj.coasting, p.damping_s,
                 max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel,
                 p.symmetry_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
-                p.long_gap_s, KEEP_BONES_ITERATIONS, tp.torso, subj.agree, fx.bones, fx.xtx,
-                fx.xty, fx.yty,
+                p.long_gap_s, KEEP_BONES_ITERATIONS, tp.torso, fx.bones, fx.xtx, fx.xty, fx.yty,
             )
         )  # fmt: skip
         m.pos = pos

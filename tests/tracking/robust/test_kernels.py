@@ -572,8 +572,8 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
             ba.mean, ba.var, ba.count, ba.flex, pa.mean, pa.var, pa.count, pa.flex, sa.mean,
             sa.var, sa.count, sa.flex, streak_a, axis, coasting, p.damping_s, max(alpha, 0.05),
             alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.noise_mm,
-            p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2, topo.torso, agree,
-            fa.bones, fa.xtx, fa.xty, fa.yty,
+            p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2, topo.torso, fa.bones,
+            fa.xtx, fa.xty, fa.yty,
         )  # fmt: skip
         learn_flexion(midx, markers, agree, head, par, topo.torso, topo.chir_left,
                       topo.chir_right, yaw, fb.bones, fb.xtx, fb.xty, fb.yty)  # fmt: skip
