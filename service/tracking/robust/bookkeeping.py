@@ -184,3 +184,27 @@ def remember_ids(
                 prev_id[j] = lost_id[j]
         lost_id[j] = held
         agreed[j] = agree[j]
+
+
+@numba.njit(cache=True)
+def agreement(midx: IntArray, fidx: IntArray) -> BoolArray:
+    """(J,) joints the tracked labeling ``midx`` and the state-free ``fidx`` give one marker."""
+    out = np.empty(midx.shape[0], np.bool_)
+    for j in range(midx.shape[0]):
+        out[j] = midx[j] >= 0 and fidx[j] == midx[j]
+    return out
+
+
+@numba.njit(cache=True)
+def vanished(ids: IntArray, present: IntArray) -> BoolArray:
+    """(J,) joints whose remembered marker id (``ids``, -1 none) is not among ``present``
+    (what ``np.isin`` gives, without its sort: 17 us a call for a skeleton's ids)."""
+    out = np.empty(ids.shape[0], np.bool_)
+    for j in range(ids.shape[0]):
+        gone = ids[j] >= 0
+        for i in range(present.shape[0]):
+            if present[i] == ids[j]:
+                gone = False
+                break
+        out[j] = gone
+    return out

@@ -391,15 +391,16 @@ def reid_labeling(
     pair_b: IntArray,
     chir_left: IntArray,
     chir_right: IntArray,
-    prior: FloatArray,
+    head_rot: FloatArray,
+    head_axes: FloatArray,
+    pose: FloatArray,
     prior_sig: FloatArray,
-    frame: FloatArray,
     bone_len: FloatArray,
     bone_sig: FloatArray,
     pair_len: FloatArray,
     pair_sig: FloatArray,
     axis: FloatArray,
-    bone_dir: FloatArray,
+    pose_dir: FloatArray,
     dir_weight: float,
     dangle: float,
     miss_cost: float,
@@ -414,11 +415,15 @@ def reid_labeling(
 ) -> tuple[IntArray, bool]:
     """A committed subject's state-free labeling (J,) (marker index, -1 unseen; head -1).
 
-    The markers within reach of the head (:func:`confidence.within_reach`), candidates at the
+    The mean pose ``pose`` (J, 3) and its bone directions ``pose_dir`` placed at the head
+    (:func:`heading_prior`). The markers within reach of the head (:func:`confidence.within_reach`), candidates at the
     learned bone lengths +- 1.5 tolerances (:func:`free_candidates`), the exclusive solve with
     greedy duplicate resolution. Also whether a joint without a track (``seen_t`` before
     ``untracked_before``) that both labelings see is labeled otherwise than in ``tracked``.
     """
+    # The mean pose at the head, in its yaw frame (:func:`heading_prior`), computed here:
+    # three arrays fewer to return to Python a frame.
+    frame, prior, bone_dir = heading_prior(head, head_rot, head_axes, pose, pose_dir)
     near = within_reach(markers, available, head, paths, bone_len, bone_sig)
     nj = parents.shape[0]
     lo = np.empty(nj)

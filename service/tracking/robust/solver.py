@@ -35,7 +35,7 @@ MAX_BRANCH_DEPTH = 3
 GREEDY_ROUNDS = 3
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: its __init__ would cost 2 us a frame
 class Problem:
     """One subject's labeling problem.
 

@@ -36,7 +36,7 @@ from service.tracking.robust.bones import (
     skip_lengths,
     twin_scaled_bones,
 )
-from service.tracking.robust.bookkeeping import remember_ids, take_labeling
+from service.tracking.robust.bookkeeping import agreement, remember_ids, take_labeling, vanished
 from service.tracking.robust.candidates import (
     born_times,
     coexisted_markers,
@@ -247,7 +247,7 @@ class RobustTracker:
         if ids.shape[0] != markers.shape[0]:
             ids = np.arange(markers.shape[0], dtype=np.int64)
         markers, valid = clean_markers(markers)
-        if not valid.any() and any(x.committed for x in self._subjects.values()):
+        if not np.count_nonzero(valid) and any(x.committed for x in self._subjects.values()):
             return self._held(frame)
         prev_t = self._t_prev
         t = self._clock(frame)
@@ -288,7 +288,8 @@ class RobustTracker:
             MAX_BRANCH_DEPTH if a[0].committed or a[0].lying else p.start_depth for a in active
         ]
         slots = solve_subjects(self.topo, problems, p.chirality_cost, p.pair_cap, depth)
-        owned = np.full(markers.shape[0], -1, np.int64)
+        owned = np.empty(markers.shape[0], np.int64)
+        owned.fill(-1)  # np.full: 3x the time
         labels = [
             claim_markers(prob.cidx, sl, owned, s)
             for s, (prob, sl) in enumerate(zip(problems, slots, strict=True))
@@ -482,7 +483,7 @@ class RobustTracker:
         return yaw
 
     def _axis(self, rot: FloatArray) -> FloatArray:
-        right: FloatArray = rot @ self.skeleton.head_axes[0]
+        right: FloatArray = rot.dot(self.skeleton.head_axes[0])  # '@': 2x the time
         return right
 
     def _free_problem(
@@ -635,7 +636,7 @@ class RobustTracker:
         # A hidden limb joint's bone as its twin measures now, beside the learned one.
         bl, bs = twin_scaled_bones(subj.bones.mean, subj.bones.sigma(p), m.seen_pos, m.seen_t, m.t,
                                    self.topo.parents, self.topo.mirror)  # fmt: skip
-        rch = self.topo.paths @ bl
+        rch = self.topo.paths.dot(bl)
         # One compiled call: the prediction (:meth:`MotionModel.predict`); joints unseen last
         # frame back on their bones, gates, unary costs, id reservation (a marker continuing a
         # joint's id within 2 sigma of its prediction is that joint's), the reach gate and the
@@ -798,7 +799,7 @@ class RobustTracker:
                 midx = cand
         # A marker returning to an occluded joint and its occluded child: whose is it?
         midx = self._bridge(subj, midx, markers, head_pos, pred)
-        agree = (midx >= 0) & (fidx == midx)
+        agree = agreement(midx, fidx)
         subj.agree = agree
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
@@ -826,9 +827,9 @@ class RobustTracker:
                     del counts[key]
         subj.reid_counts = counts
         changed = adopt != midx if proposals else None  # nothing proposed: nothing adopted
-        if changed is not None and changed.any():
+        if changed is not None and np.count_nonzero(changed):
             midx = adopt
-            agree = (midx >= 0) & (fidx == midx)  # the lengths learn from the adopted labeling
+            agree = agreement(midx, fidx)  # the lengths learn from the adopted labeling
             subj.agree = agree
             subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
             subj.motion.vel[changed] = 0.0
@@ -915,18 +916,17 @@ class RobustTracker:
         """The state-free labeling of a committed subject (the mean pose in the head's yaw
         frame, the learned lengths) in one compiled call (:func:`init.reid_labeling`)."""
         p, tp = self.params, self.topo
-        yaw, prior, head_dir = free.heading_prior(head_pos, head_rot, self.skeleton.head_axes,
-                                                  subj.pose, self._bone_dir)  # fmt: skip
         subj.lying = False
         fidx: IntArray
         differs: bool
         fidx, differs = free.reid_labeling(
             markers, available, head_pos, tp.paths, tp.parents, tp.order, tp.child_start,
             tp.child_list, tp.torso, tp.free_roots, tp.pair_a, tp.pair_b, tp.chir_left,
-            tp.chir_right, prior, self._prior_sig, yaw, subj.bones.mean, subj.bones.sigma(p),
-            subj.pairs.mean, subj.pairs.sigma(p), axis, head_dir, p.direction_weight,
-            p.dangle_cost, p.miss_cost, free.PRIOR_CAP, p.kmax_free, p.noise_mm,
-            p.chirality_cost, p.pair_cap, midx, subj.motion.seen_t, t - p.lost_after_s,
+            tp.chir_right, head_rot, self.skeleton.head_axes, subj.pose, self._prior_sig,
+            subj.bones.mean, subj.bones.sigma(p), subj.pairs.mean, subj.pairs.sigma(p), axis,
+            self._bone_dir, p.direction_weight, p.dangle_cost, p.miss_cost, free.PRIOR_CAP,
+            p.kmax_free, p.noise_mm, p.chirality_cost, p.pair_cap, midx, subj.motion.seen_t,
+            t - p.lost_after_s,
         )  # fmt: skip
         return fidx, differs
 
@@ -1198,8 +1198,8 @@ class RobustTracker:
         occlusion) keeps what it taught: forgetting then lost up to 5 points on the CMU and PiG
         occlusion / both rows.
         """
-        gone = (subj.start_ids >= 0) & ~np.isin(subj.start_ids, present)
-        if not gone.any():
+        gone = vanished(subj.start_ids, present)
+        if not np.count_nonzero(gone):
             return
         here = set(present.tolist())
         rival_bits = 0
