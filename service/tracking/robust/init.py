@@ -416,10 +416,11 @@ def reid_labeling(
     """A committed subject's state-free labeling (J,) (marker index, -1 unseen; head -1).
 
     The mean pose ``pose`` (J, 3) and its bone directions ``pose_dir`` placed at the head
-    (:func:`heading_prior`). The markers within reach of the head (:func:`confidence.within_reach`), candidates at the
-    learned bone lengths +- 1.5 tolerances (:func:`free_candidates`), the exclusive solve with
-    greedy duplicate resolution. Also whether a joint without a track (``seen_t`` before
-    ``untracked_before``) that both labelings see is labeled otherwise than in ``tracked``.
+    (:func:`heading_prior`). The markers within reach of the head
+    (:func:`confidence.within_reach`), candidates at the learned bone lengths +- 1.5 tolerances
+    (:func:`free_candidates`), the exclusive solve with greedy duplicate resolution. Also
+    whether a joint without a track (``seen_t`` before ``untracked_before``) that both
+    labelings see is labeled otherwise than in ``tracked``.
     """
     # The mean pose at the head, in its yaw frame (:func:`heading_prior`), computed here:
     # three arrays fewer to return to Python a frame.
