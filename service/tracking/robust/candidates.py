@@ -561,22 +561,35 @@ def born_times(
     ids (an id seen in the last frame keeps its time from ``prev_ids``/``prev_born``, a new one
     gets ``t``), and per marker of the frame (n,) its id's time in that map (``t`` if absent)."""
     n = ids.shape[0]
-    keep = np.empty(n, np.int64)
+    new_ids = np.empty(n, np.int64)
     m = 0
-    for i in range(n):
-        if valid[i]:
-            keep[m] = ids[i]
-            m += 1
-    new_ids = np.sort(keep[:m])
+    for i in range(n):  # insertion sort: DTrack lists its ids in a stable order
+        if not valid[i]:
+            continue
+        x = ids[i]
+        r = m
+        while r > 0 and new_ids[r - 1] > x:
+            new_ids[r] = new_ids[r - 1]
+            r -= 1
+        new_ids[r] = x
+        m += 1
+    new_ids = new_ids[:m]
     new_born = np.empty(m)
-    for r in range(m):
-        k = np.searchsorted(prev_ids, new_ids[r])
-        found = k < prev_ids.shape[0] and prev_ids[k] == new_ids[r]
-        new_born[r] = prev_born[k] if found else t
+    k = 0
+    for r in range(m):  # both maps sorted: one merge pass
+        while k < prev_ids.shape[0] and prev_ids[k] < new_ids[r]:
+            k += 1
+        new_born[r] = prev_born[k] if k < prev_ids.shape[0] and prev_ids[k] == new_ids[r] else t
     now = np.empty(n)
     for i in range(n):
-        k = np.searchsorted(new_ids, ids[i])
-        now[i] = new_born[k] if k < m and new_ids[k] == ids[i] else t
+        lo, hi = 0, m  # the first entry >= the id
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if new_ids[mid] < ids[i]:
+                lo = mid + 1
+            else:
+                hi = mid
+        now[i] = new_born[lo] if lo < m and new_ids[lo] == ids[i] else t
     return new_ids, new_born, now
 
 
