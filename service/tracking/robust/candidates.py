@@ -12,6 +12,8 @@ is the one this joint had last frame. Unused slots cost +inf.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -337,6 +339,27 @@ def skip_evidence(
             unary[j, a] += c - dangle
 
 
+@dataclass(slots=True)
+class TrackingBuffers:
+    """The arrays :func:`tracking_problem` writes for one subject, reused every frame: the
+    candidates (J, K1) and the prediction (J, 3), its std and ``recent`` (J,)."""
+
+    cidx: IntArray
+    cpos: FloatArray
+    csig: FloatArray
+    unary: FloatArray
+    recent: BoolArray
+    pred: FloatArray
+    sig: FloatArray
+
+    @classmethod
+    def empty(cls, n_joints: int, k1: int) -> TrackingBuffers:
+        return cls(np.full((n_joints, k1), -1, np.int64), np.zeros((n_joints, k1, 3)),
+                   np.zeros((n_joints, k1)), np.full((n_joints, k1), np.inf),
+                   np.zeros(n_joints, np.bool_), np.zeros((n_joints, 3)),
+                   np.zeros(n_joints))  # fmt: skip
+
+
 @numba.njit(cache=True)
 def tracking_problem(
     markers: FloatArray,
@@ -399,20 +422,17 @@ def tracking_problem(
     flex_min_count: float,
     prior_lo: float,
     prior_hi: float,
-) -> tuple[
-    IntArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    BoolArray,
-    FloatArray,
-    FloatArray,
-    bool,
-    bool,
-    FloatArray,
-    BoolArray,
-    FloatArray,
-]:
+    out_cidx: IntArray,
+    out_cpos: FloatArray,
+    out_csig: FloatArray,
+    out_unary: FloatArray,
+    out_recent: BoolArray,
+    out_pred: FloatArray,
+    out_sig: FloatArray,
+    out_coef: FloatArray,
+    out_measured: BoolArray,
+    out_frame: FloatArray,
+) -> tuple[bool, bool]:
     """A tracked subject's problem in one call: the prediction
     (:func:`prediction.predict_joints`), the candidate set (:func:`tracking_candidates`), the
     grandparent evidence (:func:`skip_evidence`, with the grandparent lengths' sigma; a length
@@ -420,10 +440,11 @@ def tracking_problem(
     direction's length (:func:`flexion.flexed_unary`, lengths clipped to ``prior_lo..prior_hi``
     of the learned ones).
 
-    Returns cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
-    (J,), whether a joint measured before is occluded now, whether a joint has no track
-    (``seen_t`` before ``untracked_before``), and the direction fit's coefficients, joints
-    measured last frame and trunk frame.
+    Writes cidx, cpos, csig, unary (J, K1), recent (J,), the prediction (J, 3) and its std
+    (J,), the direction fit's coefficients (R, 5), the joints measured last frame (J,) and the
+    trunk frame (3, 3) into the ``out_`` arrays (ten arrays returned to Python cost 4 us a
+    frame); returns whether a joint measured before is occluded now and whether a joint has no
+    track (``seen_t`` before ``untracked_before``).
     """
     pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known, head_pos,
                                      head_rot, yaw, parents, reach, damping_s, long_gap_s, sig0,
@@ -458,8 +479,17 @@ def tracking_problem(
     flexed_unary(cidx, cpos, csig, unary, pred, measured, frame, parents, flex_bones, coef,
                  bone_len, bone_sig, noise_mm, prior_lo, prior_hi, cap, floor_rel,
                  floor_mm)  # fmt: skip
-    return (cidx, cpos, csig, unary, recent, pred, sig, occluded, untracked, coef, measured,
-            frame)  # fmt: skip
+    out_cidx[:] = cidx
+    out_cpos[:] = cpos
+    out_csig[:] = csig
+    out_unary[:] = unary
+    out_recent[:] = recent
+    out_pred[:] = pred
+    out_sig[:] = sig
+    out_coef[:] = coef
+    out_measured[:] = measured
+    out_frame[:] = frame
+    return occluded, untracked
 
 
 @numba.njit(cache=True)

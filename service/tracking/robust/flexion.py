@@ -50,17 +50,17 @@ class FlexionModel:
     xtx: FloatArray
     xty: FloatArray
     yty: FloatArray
-    # this frame's (:meth:`RobustTracker._tracking_problem`): the fit, the joints measured last
-    # frame, the trunk frame
+    # this frame's (:meth:`RobustTracker._tracking_problem` writes them in place): the fit,
+    # the joints measured last frame (J,), the trunk frame
     coef: FloatArray = field(default_factory=lambda: np.full((0, 5), np.nan))
     measured: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
     frame: FloatArray = field(default_factory=lambda: np.eye(3))
 
     @classmethod
-    def empty(cls, bones: IntArray) -> FlexionModel:
+    def empty(cls, bones: IntArray, n_joints: int = 0) -> FlexionModel:
         r = bones.shape[0]
         return cls(bones.copy(), np.zeros((r, 4, 4)), np.zeros((r, 4)), np.zeros(r),
-                   np.full((r, 5), np.nan))  # fmt: skip
+                   np.full((r, 5), np.nan), np.zeros(n_joints, np.bool_))  # fmt: skip
 
 
 def limb_root_bones(parents: IntArray, torso: IntArray) -> IntArray:

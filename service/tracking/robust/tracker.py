@@ -38,6 +38,7 @@ from service.tracking.robust.bones import (
 )
 from service.tracking.robust.bookkeeping import agreement, remember_ids, take_labeling, vanished
 from service.tracking.robust.candidates import (
+    TrackingBuffers,
     born_times,
     coexisted_markers,
     forbid_coexisting,
@@ -142,6 +143,8 @@ class _Subject:
     # id each joint took at the start (-1: none, or its lengths forgotten)
     commit_t: float = -math.inf
     flexion: FlexionModel = field(default_factory=lambda: FlexionModel.empty(np.zeros(0, np.int64)))
+    # what the compiled tracking problem writes each frame (read within the frame only)
+    buffers: TrackingBuffers = field(default_factory=lambda: TrackingBuffers.empty(0, 1))
 
 
 def at_child_end(
@@ -464,7 +467,8 @@ class RobustTracker:
             agreed=np.zeros(nj, np.bool_),
             prev_id=np.full(nj, -1, np.int64),
             agree_n=np.zeros(nj, np.int64),
-            flexion=FlexionModel.empty(self._root_bones),
+            flexion=FlexionModel.empty(self._root_bones, nj),
+            buffers=TrackingBuffers.empty(nj, self.params.kmax_track + 1),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -646,8 +650,8 @@ class RobustTracker:
         tp, sk = self.topo, subj.skips
         subj.coexisted = self._coexisted(subj, ids, t)
         fx = subj.flexion  # limb-root bones at their direction's length (:mod:`.flexion`)
-        (cidx, cpos, csig, unary, recent, pred, sig, any_occluded, any_untracked, fx.coef,
-         fx.measured, fx.frame) = tracking_problem(
+        b = subj.buffers
+        any_occluded, any_untracked = tracking_problem(
             markers, ids, available, float(t), m.seen_pos, m.seen_t, m.vel, m.innov, m.offset,
             m.known, m.t, m.last_id, head_pos, head_rot, subj.yaw, head_sig, tp.parents,
             tp.child_start, tp.child_list, self._gp, rch, bl, bs, sk.mean, sk.var, sk.count,
@@ -657,8 +661,11 @@ class RobustTracker:
             p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.dangle_cost,
             p.pair_cap, t - p.lost_after_s, subj.coexisted, tp.torso, tp.chir_left, tp.chir_right,
             fx.bones, fx.xtx, fx.xty, fx.yty, p.flexion_min_s * self.rate, p.prior_range[0],
-            p.prior_range[1],
+            p.prior_range[1], b.cidx, b.cpos, b.csig, b.unary, b.recent, b.pred, b.sig, fx.coef,
+            fx.measured, fx.frame,
         )  # fmt: skip
+        cidx, cpos, csig, unary, recent, pred, sig = (b.cidx, b.cpos, b.csig, b.unary, b.recent,
+                                                      b.pred, b.sig)  # fmt: skip
         # A joint whose gate has grown during an occlusion may not take a marker that sat
         # unlabeled next to it while it was measured.
         if any_occluded and subj.coexist_ids.shape[0]:

@@ -226,9 +226,12 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
          sk_var, sk_count, sk_flex, damping, long_gap, sig0, speed, dt, noise, growth, gate_s,
          gate_x, miss, ucap, bonus, kmax, reserve, keep, frel, fmm, grel, gmm, dangle, cap,
          untracked_before, blocked, torso, left, right, fbones, xtx, xty, yty, fmin, lo,
-         hi) = a  # fmt: skip
+         hi) = a[:-10]  # fmt: skip
+        outs = a[-10:]
+        for o in outs:  # stale values must not survive: every output is written
+            o[...] = -7 if o.dtype != np.bool_ else ~o
         seen_t_before = seen_t.copy()
-        got = tracking_problem(*a)
+        flags = tracking_problem(*a)
         pred, sig, base = predict_joints(t, seen_pos, seen_t, vel, innov, offset, known,
                                          head_pos, head_rot, yaw, parents, reach, damping,
                                          long_gap, sig0, speed, dt, noise)  # fmt: skip
@@ -245,15 +248,13 @@ def test_compiled_tracking_problem_equals_prediction_candidates_and_evidence_ste
         frame = flexion_frame(pred, measured, head_pos, torso, left, right, yaw)
         flexed_unary(cidx, cpos, csig, unary, pred, measured, frame, parents, fbones, coef, bl,
                      bs, noise, lo, hi, cap, frel, fmm)  # fmt: skip
-        want = (cidx, cpos, csig, unary, recent, pred, sig)
-        for g, w in zip(got[:7], want, strict=True):
+        want = (cidx, cpos, csig, unary, recent, pred, sig, coef, measured, frame)
+        for g, w in zip(outs, want, strict=True):
             np.testing.assert_array_equal(g, w)
-        for g, w in zip(got[9:], (coef, measured, frame), strict=True):
-            np.testing.assert_array_equal(g, w)
-        assert got[7] == bool((np.isfinite(seen_t_before) & ~recent).any())
-        assert got[8] == bool(seen_t_before.min() < untracked_before)
+        assert flags[0] == bool((np.isfinite(seen_t_before) & ~recent).any())
+        assert flags[1] == bool(seen_t_before.min() < untracked_before)
         calls += 1
-        return got
+        return flags
 
     monkeypatch.setattr(tracker_module, "tracking_problem", checked)
     items, rate = source_items(f"synth:{scenario}", seconds=3.0, seed=2)
