@@ -92,14 +92,18 @@ def take_labeling(
     flex_xtx: FloatArray,
     flex_xty: FloatArray,
     flex_yty: FloatArray,
-) -> tuple[FloatArray, IntArray, FloatArray, IntArray, float, FloatArray, FloatArray, bool]:
+    # outputs, written in place (arrays returned to Python cost ~0.4 us each)
+    out_pos: FloatArray,
+    out_bone_sig: FloatArray,
+    out_pair_sig: FloatArray,
+) -> tuple[FloatArray, IntArray, float, bool]:
     """The bookkeeping of :meth:`RobustTracker._finish_tracking` after the labeling ``midx``
     (J,) (marker index, -1 unseen; the head's entry is ignored) is final. The direction fit
     learns from the joints ``agree`` marks, as the lengths do.
 
-    Returns the new positions (J, 3), streak (J,), joint confidence (J,), status (J,), mean
-    confidence, the bones' and pairs' sigma after learning, and whether a joint other than the
-    head was seen.
+    Writes the new positions (J, 3), the streak (J,, in place) and the bones' and pairs' sigma
+    after learning; returns the joint confidence (J,), status (J,), mean confidence and
+    whether a joint other than the head was seen.
     """
     nj = parents.shape[0]
     seen = np.empty(nj, np.bool_)
@@ -118,7 +122,7 @@ def take_labeling(
         else:
             meas[j, :] = pred[j]
             mid[j] = -1
-    pos = np.empty((nj, 3))
+    pos = out_pos
     update_motion(t, t_prev, meas, seen, mid, pred, head_rot, yaw, parents, damping_s, motion_alpha,
                   pos, vel, seen_pos, seen_t, innov, offset, known, last_id)  # fmt: skip
     keep_bones(pos, seen, parents, child_start, child_list, bone_mean, keep_iterations)
@@ -138,21 +142,20 @@ def take_labeling(
     skips = skip_lengths(meas, trusted, grandparents, joints, parents)
     learn_lengths(skip_mean, skip_var, skip_count, skip_flex, skips, floor_rel, floor_mm,
                   guess_rel, guess_mm, learn_alpha)  # fmt: skip
-    new_streak = np.empty(nj, np.int64)
     for j in range(nj):
-        new_streak[j] = streak[j] + 1 if seen[j] else 0
-    bone_sig = length_sigma(bone_mean, bone_var, bone_count, bone_flex, floor_rel, floor_mm,
-                            guess_rel, guess_mm, cap)  # fmt: skip
-    pair_sig = length_sigma(pair_mean, pair_var, pair_count, pair_flex, floor_rel, floor_mm,
-                            guess_rel, guess_mm, cap)  # fmt: skip
+        streak[j] = streak[j] + 1 if seen[j] else 0
+    out_bone_sig[:] = length_sigma(bone_mean, bone_var, bone_count, bone_flex, floor_rel,
+                                   floor_mm, guess_rel, guess_mm, cap)  # fmt: skip
+    out_pair_sig[:] = length_sigma(pair_mean, pair_var, pair_count, pair_flex, floor_rel,
+                                   floor_mm, guess_rel, guess_mm, cap)  # fmt: skip
     conf, status, conf_mean = joint_confidence(
         parents, pair_a, pair_b, chir_left, chir_right, pos, seen, sig, noise_mm, bone_mean,
-        bone_sig, pair_mean, pair_sig, axis, chir_weight, cap, agree, new_streak,
+        out_bone_sig, pair_mean, out_pair_sig, axis, chir_weight, cap, agree, streak,
         commit_frames, seen_t, t, long_gap_s, coasting,
     )  # fmt: skip
     learn_flexion(midx, markers, agree, head_pos, parents, torso, chir_left, chir_right, yaw,
                   flex_bones, flex_xtx, flex_xty, flex_yty)  # fmt: skip
-    return pos, new_streak, conf, status, conf_mean, bone_sig, pair_sig, any_seen
+    return conf, status, conf_mean, any_seen
 
 
 @numba.njit(cache=True)

@@ -856,7 +856,11 @@ class RobustTracker:
         if self._alpha[0] != rate:
             self._alpha = (rate, p.learn_alpha(rate))
         alpha = self._alpha[1]
-        pos, subj.streak, conf, status, conf_mean, bn._sigma, pr._sigma, any_seen = (
+        # Into the arrays they replace: the motion's positions, the length models' sigma
+        # (a cache, None when invalidated), the streak.
+        bsig = bn._sigma if bn._sigma is not None else np.empty_like(bn.mean)
+        psig = pr._sigma if pr._sigma is not None else np.empty_like(pr.mean)
+        conf, status, conf_mean, any_seen = (
             take_labeling(
                 midx, markers, ids, pred, sig, head_pos, head_rot, subj.yaw, agree, t, tp.parents,
                 tp.child_start, tp.child_list, tp.pair_a, tp.pair_b, tp.chir_left, tp.chir_right,
@@ -866,9 +870,11 @@ class RobustTracker:
                 max(alpha, 0.05), alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel,
                 p.symmetry_mm, p.noise_mm, p.chirality_cost, p.pair_cap, p.commit_frames,
                 p.long_gap_s, KEEP_BONES_ITERATIONS, tp.torso, fx.bones, fx.xtx, fx.xty, fx.yty,
+                m.pos, bsig, psig,
             )
         )  # fmt: skip
-        m.pos = pos
+        bn._sigma, pr._sigma = bsig, psig
+        pos = m.pos
         remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
         m.t = t
         sk._sigma = None

@@ -565,7 +565,9 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
             p.pair_cap, agree, streak_b, p.commit_frames, mb.seen_t, t, p.long_gap_s, coasting,
         )  # fmt: skip
         ba, pa, sa = lengths_a
-        pos, streak_a, conf, status, conf_mean, bsig, psig, any_seen = take_labeling(
+        bsig, psig = np.full(nj, np.nan), np.full(1, np.nan)  # written in place
+        pos_before = ma.pos
+        conf, status, conf_mean, any_seen = take_labeling(
             midx, markers, ids, pred, sig, head, rot, yaw, agree, t, par, topo.child_start,
             topo.child_list, topo.pair_a, topo.pair_b, topo.chir_left, topo.chir_right, gp,
             ma.t, ma.vel, ma.seen_pos, ma.seen_t, ma.innov, ma.offset, ma.known, ma.last_id,
@@ -573,13 +575,14 @@ def test_take_labeling_matches_the_step_by_step_bookkeeping(seed: int) -> None:
             sa.var, sa.count, sa.flex, streak_a, axis, coasting, p.damping_s, max(alpha, 0.05),
             alpha, p.bone_floor_rel, p.bone_floor_mm, p.symmetry_rel, p.symmetry_mm, p.noise_mm,
             p.chirality_cost, p.pair_cap, p.commit_frames, p.long_gap_s, 2, topo.torso, fa.bones,
-            fa.xtx, fa.xty, fa.yty,
+            fa.xtx, fa.xty, fa.yty, ma.pos, bsig, psig,
         )  # fmt: skip
+        assert ma.pos is pos_before  # the positions went into the motion's own array
         learn_flexion(midx, markers, agree, head, par, topo.torso, topo.chir_left,
                       topo.chir_right, yaw, fb.bones, fb.xtx, fb.xty, fb.yty)  # fmt: skip
         for name in ("xtx", "xty", "yty"):
             np.testing.assert_array_equal(getattr(fa, name), getattr(fb, name), err_msg=name)
-        ma.pos, ma.t = pos, t
+        ma.t = t
         assert any_seen == bool(seen[1:].any())
         for name in ("pos", "vel", "seen_pos", "seen_t", "innov", "offset", "known", "last_id"):
             np.testing.assert_array_equal(getattr(ma, name), getattr(mb, name), err_msg=name)
