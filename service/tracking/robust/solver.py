@@ -297,6 +297,13 @@ def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int
 
 
 @numba.njit(cache=True)
+def _held_into(cidx: IntArray, slots: IntArray, out: IntArray) -> None:
+    """:func:`assigned_markers` into ``out`` (J,): a row of the subjects' held markers."""
+    for j in range(slots.shape[0]):
+        out[j] = cidx[j, slots[j]]
+
+
+@numba.njit(cache=True)
 def _first_conflict(held: IntArray) -> tuple[int, int, int]:
     """The first marker (subject by subject, joint by joint) of ``held`` (S, J) that an
     earlier subject holds too: (that subject, this subject, marker), else (-1, -1, -1)."""
@@ -766,7 +773,9 @@ def solve_subjects(
     ]
     probs = list(problems)
     for _ in range(4 * len(problems) if len(problems) > 1 else 0):  # one subject: no conflict
-        held = np.stack([assigned_markers(probs[s], sl) for s, (sl, _) in enumerate(sols)])
+        held = np.empty((len(sols), probs[0].cidx.shape[0]), np.int64)
+        for s, (sl, _) in enumerate(sols):  # np.stack of fancy-indexed rows: 3x the time
+            _held_into(probs[s].cidx, sl, held[s])
         s1, s2, m = (int(v) for v in _first_conflict(held))
         if s1 < 0:
             break
