@@ -41,7 +41,10 @@ class Params:
     gate_sigmas: float = 5.0
     long_gap_s: float = 0.25  # after this, occluded joints follow their parent
     damping_s: float = 0.1  # velocity of an occluded joint decays with this time constant
-    kmax_track: int = 4  # candidate markers per joint while tracking
+    # candidate markers per joint while tracking: 5 approximates the whole problem closer than
+    # 4 (20 occlusion / both rows of CMU, HDM05, PiG 99.394 -> 99.400 %, numediart 57.4 ->
+    # 58.0 %, no row worse, 1-2 us a frame); 6 labels as 5 does
+    kmax_track: int = 5
     kmax_free: int = 7  # ... in the state-free solve
     # The start has no track to narrow the markers, and its mean pose (arms down) ranks an arm
     # held out last: more candidates per joint, and duplicates branched deeper (HDM05 starts
