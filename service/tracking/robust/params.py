@@ -43,7 +43,7 @@ class Params:
     damping_s: float = 0.1  # velocity of an occluded joint decays with this time constant
     # candidate markers per joint while tracking: 5 approximates the whole problem closer than
     # 4 (20 occlusion / both rows of CMU, HDM05, PiG 99.394 -> 99.400 %, numediart 57.4 ->
-    # 58.0 %, no row worse, 1-2 us a frame); 6 labels as 5 does
+    # 58.0 %, no row worse; ~4 % more CPU a frame); 6 labels as 5 does
     kmax_track: int = 5
     kmax_free: int = 7  # ... in the state-free solve
     # The start has no track to narrow the markers, and its mean pose (arms down) ranks an arm
