@@ -1090,3 +1090,21 @@ def test_replacement_joints_match_the_numpy_selection(seed: int) -> None:
             want.append(j)
         got = replacement_joints(tracked, free_, agree_n, 3, ids, co_ids, co_bits)
         np.testing.assert_array_equal(got, np.array(want, np.int64))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_agreement_and_vanished_match_the_numpy_expressions(seed: int) -> None:
+    """The two per-frame id kernels against the numpy code they replaced in the tracker."""
+    from service.tracking.robust.bookkeeping import agreement, vanished
+
+    rng = np.random.default_rng(seed)
+    for _ in range(30):
+        nj, n = int(rng.integers(1, 20)), int(rng.integers(0, 12))
+        midx = rng.integers(-1, max(n, 1), nj).astype(np.int64)
+        other = rng.integers(-1, max(n, 1), nj)
+        fidx = np.where(rng.random(nj) < 0.5, midx, other).astype(np.int64)
+        np.testing.assert_array_equal(agreement(midx, fidx), (midx >= 0) & (fidx == midx))
+        start_ids = rng.integers(-1, 15, nj).astype(np.int64)
+        present = rng.choice(15, n, replace=False).astype(np.int64)
+        want = (start_ids >= 0) & ~np.isin(start_ids, present)
+        np.testing.assert_array_equal(vanished(start_ids, present), want)
