@@ -84,7 +84,7 @@ def trunk_frame(
 ) -> FloatArray:
     """(3, 3) columns (right, forward, up): up from the centroid of the torso joints ``use``
     (J,) of ``pos`` (J, 3) to the head, right along their left -> right twins; ``fallback``
-    where they do not define one (as :func:`init.torso_frame`)."""
+    where they do not define one. Also the frame of a lying person's start."""
     c = np.zeros(3)
     n = 0
     for t in range(torso.shape[0]):

@@ -124,42 +124,6 @@ def body_frame(
     return np.stack([right, fwd, up], axis=1)
 
 
-def torso_frame(
-    head_pos: FloatArray,
-    torso_pos: FloatArray,
-    left: IntArray,
-    right: IntArray,
-    fallback: FloatArray,
-) -> FloatArray:
-    """(3, 3) columns (right, forward, up) from labeled torso markers, else ``fallback``.
-
-    torso_pos (J, 3) mm, NaN where unseen. Up points from the centroid of the seen torso markers
-    to the head, right along the seen left -> right twins (shoulders, pelvis markers), made
-    orthogonal to up. The mean pose is anatomical (arms hang along the trunk, feet point to the
-    front of the body): this frame holds it when the head is turned against the trunk or the
-    person lies, where the head's heading does not.
-    """
-    seen = np.isfinite(torso_pos[:, 0])
-    if not seen.any():
-        return fallback
-    up = head_pos - np.mean(torso_pos[seen], axis=0)
-    n = float(np.linalg.norm(up))
-    if n < 1e-6:
-        return fallback
-    up = up / n
-    pair = seen[left] & seen[right]
-    if not pair.any():
-        return fallback
-    r = np.sum(torso_pos[right[pair]] - torso_pos[left[pair]], axis=0)
-    r = r - (r @ up) * up
-    nr = float(np.linalg.norm(r))
-    if nr < 1e-6:
-        return fallback
-    r = r / nr
-    fwd = np.cross(up, r)
-    return np.stack([r, fwd, up], axis=1)
-
-
 def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArray:
     """(J, 3) mm offsets from the head in the yaw frame (right, forward, up): standing, arms down.
 

@@ -56,6 +56,7 @@ from service.tracking.robust.confidence import (
 from service.tracking.robust.flexion import (
     FlexionModel,
     limb_root_bones,
+    trunk_frame,
 )
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
@@ -507,7 +508,7 @@ class RobustTracker:
         (``start``), when the marker cloud's long axis is more than 45 degrees from the room's
         vertical (lying, rolling, bent over: the mean pose cannot hang below the head), a first
         pass in that axis' frame finds the torso, and the problem is posed in the frame of the
-        trunk (:func:`init.torso_frame`): the mean pose is anatomical, and the head may be turned
+        trunk (:func:`flexion.trunk_frame`): the mean pose is anatomical, and the head may be turned
         against the trunk.
         """
         yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
@@ -530,10 +531,16 @@ class RobustTracker:
         slots, _ = solve_exclusive(self.topo, first, p.chirality_cost, p.pair_cap)
         torso_idx = assigned_markers(first, slots)
         tor = self.topo.torso
-        tpos = np.full((self.topo.n_joints, 3), np.nan)
-        seen = torso_idx[tor] >= 0
-        tpos[tor[seen]] = markers[torso_idx[tor[seen]]]
-        frame = free.torso_frame(head_pos, tpos, self.topo.chir_left, self.topo.chir_right, base)
+        # The mean pose is anatomical (arms hang along the trunk, feet point to the front of
+        # the body): the frame of the labeled torso markers holds it when the person lies,
+        # where the head's heading does not.
+        seen = torso_idx >= 0
+        if np.count_nonzero(seen):
+            tpos = markers[np.where(seen, torso_idx, 0)]
+        else:
+            tpos = np.zeros((seen.shape[0], 3))
+        frame = trunk_frame(head_pos, tpos, seen, tor, self.topo.chir_left, self.topo.chir_right,
+                            base)  # fmt: skip
         subj.start_frame = frame
         return self._free_problem_in(subj, markers, available, head_pos, head_rot, frame,
                                      self._bone_dir @ frame.T)  # fmt: skip

@@ -17,7 +17,6 @@ from service.tracking.robust.flexion import (
     limb_root_bones,
     trunk_frame,
 )
-from service.tracking.robust.init import torso_frame
 from service.tracking.robust.topology import build_topology
 from service.tracking.skeleton import load_skeleton
 
@@ -25,6 +24,43 @@ SKEL = load_skeleton("paper-17")
 TOPO = build_topology(SKEL)
 J = SKEL.joints
 ROOTS = limb_root_bones(TOPO.parents, TOPO.torso)
+
+
+def _torso_frame(
+    head_pos: np.ndarray,
+    torso_pos: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    fallback: np.ndarray,
+) -> np.ndarray:
+    """The former numpy ``init.torso_frame``, the reference of the compiled ``trunk_frame``:
+    (3, 3) columns (right, forward, up) from labeled torso markers, else ``fallback``.
+
+    torso_pos (J, 3) mm, NaN where unseen. Up points from the centroid of the seen torso markers
+    to the head, right along the seen left -> right twins (shoulders, pelvis markers), made
+    orthogonal to up. The mean pose is anatomical (arms hang along the trunk, feet point to the
+    front of the body): this frame holds it when the head is turned against the trunk or the
+    person lies, where the head's heading does not.
+    """
+    seen = np.isfinite(torso_pos[:, 0])
+    if not seen.any():
+        return fallback
+    up = head_pos - np.mean(torso_pos[seen], axis=0)
+    n = float(np.linalg.norm(up))
+    if n < 1e-6:
+        return fallback
+    up = up / n
+    pair = seen[left] & seen[right]
+    if not pair.any():
+        return fallback
+    r = np.sum(torso_pos[right[pair]] - torso_pos[left[pair]], axis=0)
+    r = r - (r @ up) * up
+    nr = float(np.linalg.norm(r))
+    if nr < 1e-6:
+        return fallback
+    r = r / nr
+    fwd = np.cross(up, r)
+    return np.stack([r, fwd, up], axis=1)
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
@@ -48,7 +84,7 @@ def test_trunk_frame_matches_the_numpy_torso_frame(seed: int) -> None:
     head = rng.normal(scale=300.0, size=3)
     fallback = _rotation(rng)
     tpos = np.where(use[:, None], pos, np.nan)
-    want = torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, fallback)
+    want = _torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, fallback)
     got = trunk_frame(head, pos, use, TOPO.torso, TOPO.chir_left, TOPO.chir_right, fallback)
     np.testing.assert_allclose(got, want, atol=1e-12)
 
@@ -141,7 +177,7 @@ def _at_direction_reference(coef, d, frame, bl, bs, lo, hi, cap, floor_rel, floo
 def _frame_reference(pred, measured, head):  # type: ignore[no-untyped-def]
     tpos = np.full((TOPO.n_joints, 3), np.nan)
     tpos[TOPO.torso] = np.where(measured[TOPO.torso, None], pred[TOPO.torso], np.nan)
-    return torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
+    return _torso_frame(head, tpos, TOPO.chir_left, TOPO.chir_right, np.eye(3))
 
 
 def _random_fit(rng: np.random.Generator, bl: np.ndarray) -> np.ndarray:
