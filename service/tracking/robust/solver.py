@@ -274,8 +274,8 @@ def evaluate(
 
 def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
     """(J,) marker index per joint for ``slots`` (-1: not seen)."""
-    k1 = prob.cidx.shape[1]
-    out: IntArray = prob.cidx.reshape(-1)[slots + k1 * np.arange(slots.shape[0])]
+    out = np.empty(slots.shape[0], np.int64)
+    _held_into(prob.cidx, slots, out)
     return out
 
 
@@ -298,7 +298,7 @@ def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int
 
 @numba.njit(cache=True)
 def _held_into(cidx: IntArray, slots: IntArray, out: IntArray) -> None:
-    """:func:`assigned_markers` into ``out`` (J,): a row of the subjects' held markers."""
+    """(J,) marker index per joint for ``slots`` into ``out`` (:func:`assigned_markers`)."""
     for j in range(slots.shape[0]):
         out[j] = cidx[j, slots[j]]
 
