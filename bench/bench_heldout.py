@@ -33,7 +33,10 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     s17 = load_skeleton("paper-17")
     fmt = br._fmt
-    for path in sorted(br.DATA.glob("*.c3d")):
+    paths = sorted(br.DATA.glob("*.c3d"))
+    if not paths:
+        print(f"\n(no capture in {br.DATA}: ../shared/data is absent on this machine)")
+    for path in paths:
         for rate in (None, 60.0):
             base, r = br.source_items(str(path), rate=rate, seconds=br.MAX_SECONDS)
             base = br.restrict_to_skeleton(base, s17)
