@@ -22,8 +22,9 @@ CONDITIONS = ("occlusion", "both")
 def main() -> None:
     print(f"## Held-out seeds {', '.join(map(str, SEEDS))} (robust vs paper)\n")
     print(
-        "The occlusion and ghost conditions of the robust table (`bench robust`: first 8 s, "
-        "random heading, seeds 1-3) drawn with seeds the tracker was never developed on; "
+        "The occlusion and occlusion + ghosts (*both*) conditions of the robust table "
+        "(`bench robust`: first 8 s, random heading, seeds 1-3) drawn with seeds the tracker "
+        "was never developed on; "
         "rates are the mean of the seeds, *worst seed* the lowest correct share.\n"
     )
     print(
