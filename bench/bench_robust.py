@@ -405,13 +405,17 @@ def _fmt(v: float, pct: bool = False) -> str:
     return f"{100 * v:.1f}" if pct else f"{v:.2f}"
 
 
-def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
-    """(source, condition, rate, frames, robust, paper) for every capture/condition/scenario."""
+def rows(
+    seeds: tuple[int, ...] = SEEDS, only_conditions: tuple[str, ...] | None = ONLY_CONDITIONS
+) -> Iterator[tuple[str, str, str, int, Score, Score]]:
+    """(source, condition, rate, frames, robust, paper) for every capture/condition/scenario:
+    each random condition and scenario with ``seeds``, the conditions (and ``synth``) in
+    ``only_conditions`` (None: all)."""
     from replay.synth import SCENARIOS
 
     s17 = load_skeleton("paper-17")
     s19 = load_skeleton("paper-19")
-    conditions = [c for c in CONDITIONS if ONLY_CONDITIONS is None or c in ONLY_CONDITIONS]
+    conditions = [c for c in CONDITIONS if only_conditions is None or c in only_conditions]
     rates = [
         r
         for r, name in ((None, "native"), (60.0, "60"))
@@ -426,7 +430,10 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
             base, r = source_items(str(path), rate=rate, seconds=MAX_SECONDS)
             base = restrict_to_skeleton(base, s17)
             for cond in conditions:
-                runs = [apply_condition(base, cond, r, seed=sd) for sd in _seeds(cond)]
+                runs = [
+                    apply_condition(base, cond, r, seed=sd)
+                    for sd in (seeds[:1] if cond == "clean" else seeds)  # clean: no randomness
+                ]
                 yield (
                     path.stem,
                     cond,
@@ -435,13 +442,13 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
                     combine([run("robust", s17, items, r) for items in runs]),
                     combine([_paper(s17, items, r) for items in runs]),
                 )
-    if ONLY_CONDITIONS is not None and "synth" not in ONLY_CONDITIONS:
+    if only_conditions is not None and "synth" not in only_conditions:
         return
     for name in SCENARIOS:
         if ONLY is not None and not any(o in name for o in ONLY):
             continue
         made = [source_items(f"synth:{name}", seconds=max(MAX_SECONDS, 8.0), seed=sd)
-                for sd in SEEDS]  # fmt: skip
+                for sd in seeds]  # fmt: skip
         r = made[0][1]
         yield (
             name,
@@ -451,11 +458,6 @@ def rows() -> Iterator[tuple[str, str, str, int, Score, Score]]:
             combine([run("robust", s19, items, r) for items, _ in made]),
             combine([_paper(s19, items, r) for items, _ in made]),
         )
-
-
-def _seeds(condition: str) -> tuple[int, ...]:
-    """``clean`` has no randomness: one run; every other condition once per seed."""
-    return SEEDS[:1] if condition == "clean" else SEEDS
 
 
 def _paper(skeleton: Skeleton, items: list[Item], rate: float) -> Score:
