@@ -19,12 +19,16 @@ to a ``.toml`` file works the same way::
     parent = "head"
     chain = "left_arm"      # subchain name (paper: the branches ending in an end joint)
     tpose = [0.37, 0.82]
+
+A joint may also give ``max_bend``: the largest angle, in degrees, its limb can bend at it
+(between the bone into the joint and a bone out of it; 180, the default, is no limit). The
+shipped skeletons give it for the wrists, which a hand cannot fold back over.
 """
 
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -50,6 +54,7 @@ class Skeleton:
     head_axes : (3, 3) float64, rows are the head body's axis vectors for
         (right, forward, up) expressed in body coordinates, so ``R @ head_axes[0]`` is the
         subject's right in room coordinates
+    max_bend : (J,) float64, degrees: the largest bend of the limb at each joint (180: none)
     """
 
     name: str
@@ -59,6 +64,13 @@ class Skeleton:
     chains: dict[str, tuple[int, ...]]
     head_axes: NDArray[np.float64]
     description: str = ""
+    max_bend: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    def bend_limits(self) -> NDArray[np.float64]:
+        """(J,) degrees: ``max_bend``, 180 (no limit) where the skeleton gives none."""
+        if self.max_bend.shape[0] == self.n_joints:
+            return self.max_bend.copy()
+        return np.full(self.n_joints, 180.0)
 
     @property
     def n_joints(self) -> int:
@@ -221,6 +233,7 @@ def _build(doc: dict[str, Any], source: str) -> Skeleton:
         dtype=np.int64,
     )
     tpose = np.array([_tpose(entries[n], n, source) for n in order], dtype=np.float64)
+    max_bend = np.array([_max_bend(entries[n], n, source) for n in order], dtype=np.float64)
     chains: dict[str, list[int]] = {}
     for n in order:
         chain = entries[n].get("chain")
@@ -239,6 +252,7 @@ def _build(doc: dict[str, Any], source: str) -> Skeleton:
         chains={k: tuple(v) for k, v in chains.items()},
         head_axes=_head_axes(head if isinstance(head, dict) else {}, source),
         description=str(doc.get("description", "")),
+        max_bend=max_bend,
     )
 
 
@@ -304,6 +318,15 @@ def _tpose(j: dict[str, Any], name: str, source: str) -> tuple[float, float]:
             f"{source}: joint {name!r} tpose = {value!r} is outside the normalized range 0..1"
         )
     return float(value[0]), float(value[1])
+
+
+def _max_bend(j: dict[str, Any], name: str, source: str) -> float:
+    value = j.get("max_bend", 180.0)
+    if not isinstance(value, int | float) or isinstance(value, bool) or not 0 < value <= 180:
+        raise SkeletonError(
+            f"{source}: joint {name!r} max_bend = {value!r}; give degrees in (0, 180]"
+        )
+    return float(value)
 
 
 def _head_axes(head: dict[str, Any], source: str) -> NDArray[np.float64]:

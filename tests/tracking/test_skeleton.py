@@ -79,12 +79,25 @@ def test_good_file_parses_and_orders_parents_first() -> None:
             "has no parent",
         ),
         ("not toml at all", "= =", "not valid TOML"),
+        ("tpose = [0.1, 0.8]", "tpose = [0.1, 0.8]\nmax_bend = 0", "max_bend = 0"),
+        ("tpose = [0.1, 0.8]", "tpose = [0.1, 0.8]\nmax_bend = 200", "max_bend = 200"),
+        ("tpose = [0.1, 0.8]", 'tpose = [0.1, 0.8]\nmax_bend = "90"', "max_bend = '90'"),
     ],
 )
 def test_bad_files_name_the_problem(old: str, new: str, message: str) -> None:
     text = GOOD.replace(old, new) if old in GOOD else new
     with pytest.raises(SkeletonError, match=message.replace("[", r"\[").replace("+", r"\+")):
         parse_skeleton(text, source="bad.toml")
+
+
+def test_max_bend_defaults_to_no_limit_and_the_shipped_wrists_have_one() -> None:
+    assert parse_skeleton(GOOD).bend_limits().tolist() == [180.0] * 4
+    bent = parse_skeleton(GOOD.replace("tpose = [0.1, 0.8]", "tpose = [0.1, 0.8]\nmax_bend = 90"))
+    assert bent.bend_limits().tolist() == [180.0, 180.0, 90.0, 180.0]
+    for name in ("paper-17", "paper-19"):
+        sk = load_skeleton(name)
+        limited = {sk.joints[j] for j in np.flatnonzero(sk.bend_limits() < 180.0)}
+        assert limited == {"l_wrist", "r_wrist"}
 
 
 def test_cycle_is_reported() -> None:

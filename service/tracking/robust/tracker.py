@@ -58,6 +58,7 @@ from service.tracking.robust.flexion import (
     limb_root_bones,
     trunk_frame,
 )
+from service.tracking.robust.folds import fold_pairs, folded_swaps
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
@@ -146,6 +147,9 @@ class _Subject:
     flexion: FlexionModel = field(default_factory=lambda: FlexionModel.empty(np.zeros(0, np.int64)))
     # what the compiled tracking problem writes each frame (read within the frame only)
     buffers: TrackingBuffers = field(default_factory=lambda: TrackingBuffers.empty(0, 1))
+    # per limited joint-child pair (:mod:`folds`): frames folded in a row, and with which ids
+    fold_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    fold_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
 
 def at_child_end(
@@ -209,6 +213,11 @@ class RobustTracker:
         self._mirror_chains = skeleton.mirror_chains()
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
+        self._fold_joint, self._fold_child, self._fold_cos = fold_pairs(par, skeleton.bend_limits())
+        # The bone into the joint expected under the shift's alternative: the reference, not
+        # the learned length (the shift taught it; on PiG's walk both arms were shifted, so
+        # not the twin's either).
+        self._fold_expected = self._bone_ref[self._fold_joint]
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -470,6 +479,8 @@ class RobustTracker:
             agree_n=np.zeros(nj, np.int64),
             flexion=FlexionModel.empty(self._root_bones, nj),
             buffers=TrackingBuffers.empty(nj, self.params.kmax_track + 1),
+            fold_count=np.zeros(self._fold_joint.shape[0], np.int64),
+            fold_ids=np.full((self._fold_joint.shape[0], 2), -1, np.int64),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -849,6 +860,9 @@ class RobustTracker:
             subj.motion.vel[changed] = 0.0
             subj.streak[changed] = 0
             reinit = 1
+        if self._fold_joint.shape[0]:
+            midx, unfolded = self._unfold(subj, midx, markers, ids)
+            reinit = max(reinit, unfolded)
         if subj.coasting:
             carried = self._head_from_trunk(subj, midx, markers, t)
             if carried is not None:
@@ -899,6 +913,29 @@ class RobustTracker:
             joint_confidence=conf,
         )
         return res, reinit
+
+    def _unfold(
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, ids: IntArray
+    ) -> tuple[IntArray, int]:
+        """A limb folded back past a joint's ``max_bend`` for ``commit_frames`` frames: its two
+        markers swapped (:mod:`folds`), the lengths and tracks the swap taught forgotten."""
+        tp = self.topo
+        swap = folded_swaps(midx, markers, ids, self._born_now, tp.parents, self._fold_joint,
+                            self._fold_child, self._fold_cos, self._fold_expected,
+                            subj.fold_count, subj.fold_ids, self.params.commit_frames)  # fmt: skip
+        if not swap.shape[0]:
+            return midx, 0
+        midx = midx.copy()
+        moved = np.zeros(tp.n_joints, np.bool_)
+        for k in swap.tolist():
+            w, c = int(self._fold_joint[k]), int(self._fold_child[k])
+            midx[w], midx[c] = midx[c], midx[w]
+            moved[w] = moved[c] = True
+        self._forget_lengths(subj, moved)
+        subj.motion.seen_t[moved] = -math.inf  # fresh tracks for the new labels
+        subj.motion.vel[moved] = 0.0
+        subj.streak[moved] = 0
+        return midx, 1
 
     def _replacements(
         self, subj: _Subject, midx: IntArray, fidx: IntArray, ids: IntArray
@@ -1229,15 +1266,21 @@ class RobustTracker:
         gone &= (self._bits & rival_bits) != 0
         if not gone.any():
             return
+        self._forget_lengths(subj, gone)
+        subj.start_ids = np.where(gone, -1, subj.start_ids)
+
+    def _forget_lengths(self, subj: _Subject, joints: BoolArray) -> None:
+        """What markers wrongly taken by ``joints`` (J,) taught: their bones, their children's,
+        the grandparent distances through them; the bones fall back to the twin's length (or
+        the scaled reference) until measured again."""
         par = np.maximum(self.topo.parents, 0)
-        bone = gone | gone[par]
+        bone = joints | joints[par]
         bone[0] = False
         subj.bones.forget(bone)
         self._guess_unmeasured_bones(subj)
-        skip = bone | gone[np.maximum(self._gp, 0)]
+        skip = bone | joints[np.maximum(self._gp, 0)]
         skip[0] = False
         subj.skips.forget(skip)
-        subj.start_ids = np.where(gone, -1, subj.start_ids)
 
     def _held(self, frame: FrameInput) -> TrackResult:
         """A frame without a usable marker (all occluded, or a datagram cut before its

@@ -375,6 +375,11 @@ def test_a_seated_start_that_stands_up_is_labeled() -> None:
 # Real-capture failure modes, each fixed by one change and failing on the code before it:
 # id -> (capture, condition, seed, seconds, rate (None: native), least correct share).
 _REAL_CASES = {
+    # PiG motion, the left wrist hidden at the start: its hand marker started as the wrist, and
+    # when the wrist's came back the hand took it, the arm folded back at the wrist for 2.3 s
+    # (84.7 %). A limb folded past its joint's max_bend swaps the two markers.
+    "a-hand-marker-shifted-to-a-hidden-wrist-swaps-back-when-the-wrist-returns": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 5, 8.0, None, 0.92),
     # Both hands hidden at the start (PiG motion): with "not seen" at two saturated terms the
     # exact start solve shifted the left arm down a joint (a spare as elbow, the elbow's marker
     # as wrist, the pelvis marker as hand, the wrist's as pelvis) and the wrong lengths it

@@ -1,0 +1,112 @@
+"""Limbs folded back past a joint's range of motion: two markers swapped along the limb.
+
+A limb seen without one of its joints is ambiguous at the start: below a hidden wrist, the hand
+marker fits the wrist as well as the hand (PiG's sample walk, both rates). Tracking keeps the
+shift, and the lengths learned from it confirm it. When the hidden joint's marker comes back,
+the child joint takes it (it sits about one child bone from the shifted marker), and the limb
+now folds back on itself at the joint: forearm then hand pointing back to the elbow, an angle no
+wrist makes. The skeleton names such joints (``max_bend``, degrees between the bone into the
+joint and the bone out of it; the wrist's range is about 80 degrees of flexion, markers off the
+joint centres add some, and the six captures in ``../shared/data`` never pass 105 degrees). A
+fold that lasts ``commit_frames`` frames with the same two markers, where the swapped pair does
+not fold, the marker at the child is the newer of the two, and the swapped bone into the joint
+is nearer the length expected for it (the twin's learned bone, else the reference), is
+undone by swapping the two markers; the caller forgets the lengths the shift taught.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def fold_pairs(
+    parents: IntArray, max_bend_deg: FloatArray
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """(joint, child, cos of the joint's largest bend) for every child of a joint whose bend is
+    limited (``max_bend_deg`` < 180) and that has a parent marker (not a head child)."""
+    joints, children, cos_lim = [], [], []
+    for c in range(parents.shape[0]):
+        w = int(parents[c])
+        if w <= 0 or parents[w] <= 0 or not max_bend_deg[w] < 180.0:
+            continue
+        joints.append(w)
+        children.append(c)
+        cos_lim.append(math.cos(math.radians(float(max_bend_deg[w]))))
+    return (
+        np.array(joints, np.int64),
+        np.array(children, np.int64),
+        np.array(cos_lim, np.float64),
+    )
+
+
+@numba.njit(cache=True)
+def _cos(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
+    """Cosine of the angle between the bones a -> b and b -> c."""
+    u = b - a
+    v = c - b
+    nu = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    nv = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if nu * nv <= 1e-9:
+        return 1.0
+    return float((u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) / (nu * nv))
+
+
+@numba.njit(cache=True)
+def folded_swaps(
+    midx: IntArray,
+    markers: FloatArray,
+    ids: IntArray,
+    born: FloatArray,
+    parents: IntArray,
+    joints: IntArray,
+    children: IntArray,
+    cos_lim: FloatArray,
+    expected: FloatArray,
+    count: IntArray,
+    held: IntArray,
+    frames: int,
+) -> IntArray:
+    """Indices into ``joints`` / ``children`` whose two markers to swap this frame.
+
+    midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
+    born (n,) s since when each marker is in view; expected (P,) mm: the bone into each pair's
+    joint; count (P,) and held (P, 2), updated in place: frames the pair has folded in a row
+    and the ids it folded with.
+    """
+    out = np.empty(joints.shape[0], np.int64)
+    n = 0
+    for k in range(joints.shape[0]):
+        w, c = joints[k], children[k]
+        e = parents[w]
+        a, b, d = midx[e], midx[w], midx[c]
+        ok = a >= 0 and b >= 0 and d >= 0
+        if ok:
+            ok = (
+                _cos(markers[a], markers[b], markers[d]) < cos_lim[k]
+                and _cos(markers[a], markers[d], markers[b]) >= cos_lim[k]
+                and born[d] > born[b]
+            )
+        if ok:
+            now = np.linalg.norm(markers[b] - markers[a])
+            swapped = np.linalg.norm(markers[d] - markers[a])
+            ok = abs(swapped - expected[k]) < abs(now - expected[k])
+        if not ok:
+            count[k] = 0
+            continue
+        if count[k] == 0 or held[k, 0] != ids[b] or held[k, 1] != ids[d]:
+            count[k] = 0
+            held[k, 0] = ids[b]
+            held[k, 1] = ids[d]
+        count[k] += 1
+        if count[k] >= frames:
+            count[k] = 0
+            out[n] = k
+            n += 1
+    return out[:n]

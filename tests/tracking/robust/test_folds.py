@@ -1,0 +1,105 @@
+"""A limb folded back past a joint's bend limit: which swaps are made (robust.folds)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.skeleton import load_skeleton
+
+# head, elbow, wrist, hand: one arm hanging off the head, the wrist limited to 120 degrees
+PARENTS = np.array([-1, 0, 1, 2], np.int64)
+FOREARM, HAND = 255.0, 110.0
+
+
+def _arm(bend_deg: float) -> np.ndarray:
+    """Markers of elbow, wrist, hand (mm) with the hand bent ``bend_deg`` off the forearm."""
+    b = math.radians(bend_deg)
+    wrist = np.array([FOREARM, 0.0, 0.0])
+    hand = wrist + HAND * np.array([math.cos(b), math.sin(b), 0.0])
+    return np.array([[0.0, 0.0, 0.0], wrist, hand])
+
+
+class _Run:
+    """folded_swaps called frame after frame with its counters, like the tracker does."""
+
+    def __init__(self, expected: float = FOREARM) -> None:
+        self.joints, self.children, self.cos = fold_pairs(
+            PARENTS, np.array([180.0, 180.0, 120.0, 180.0])
+        )
+        self.expected = np.full(self.joints.shape[0], expected)
+        self.count = np.zeros(self.joints.shape[0], np.int64)
+        self.held = np.full((self.joints.shape[0], 2), -1, np.int64)
+
+    def step(self, midx: list[int], markers: np.ndarray, born: list[float],
+             ids: list[int] | None = None) -> list[int]:  # fmt: skip
+        out = folded_swaps(
+            np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12], np.int64),
+            np.array(born, np.float64), PARENTS, self.joints, self.children, self.cos,
+            self.expected, self.count, self.held, 3,
+        )  # fmt: skip
+        return list(out.tolist())
+
+
+def test_pairs_are_the_children_of_limited_joints_below_a_parent_marker() -> None:
+    joints, children, cos = fold_pairs(PARENTS, np.array([180.0, 90.0, 120.0, 180.0]))
+    # the elbow (1) hangs off the head: no parent marker to measure its bend from
+    assert joints.tolist() == [2]
+    assert children.tolist() == [3]
+    assert cos[0] == pytest.approx(-0.5)
+    sk = load_skeleton("paper-17")
+    joints, children, _ = fold_pairs(sk.parents, sk.bend_limits())
+    names = {(sk.joints[w], sk.joints[c]) for w, c in zip(joints, children, strict=True)}
+    assert names == {("l_wrist", "l_hand"), ("r_wrist", "r_hand")}
+
+
+@pytest.mark.parametrize("bend", [0.0, 50.0, 105.0])
+def test_a_limb_within_its_range_is_left_alone(bend: float) -> None:
+    run, arm = _Run(), _arm(bend)
+    for _ in range(5):
+        # the hand's marker (2) the newer one: only the fold itself may trigger
+        assert run.step([-1, 0, 1, 2], arm, [0.0, 0.0, 1.0]) == []
+
+
+def test_a_shifted_hand_marker_is_swapped_back_after_three_folded_frames() -> None:
+    run, arm = _Run(), _arm(50.0)
+    # wrist joint on the hand's marker (2), hand joint on the wrist's (1), which came back later
+    shifted = [-1, 0, 2, 1]
+    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == []
+    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == []
+    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == [0]
+    assert run.count.tolist() == [0]  # and counting starts over
+
+
+def test_the_fold_must_last_with_the_same_markers() -> None:
+    run, arm = _Run(), _arm(50.0)
+    assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0]) == []
+    assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0]) == []
+    # same geometry, but the hand joint's marker is another id: the count starts over
+    assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0], ids=[10, 99, 12]) == []
+    assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0], ids=[10, 99, 12]) == []
+    assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0], ids=[10, 99, 12]) == [0]
+
+
+def test_no_swap_when_the_childs_marker_is_the_older_one() -> None:
+    # a newer marker folding the limb at the joint (a spare taken by the wrist) is not undone
+    # by giving the hand's old marker to the wrist
+    run, arm = _Run(), _arm(50.0)
+    for _ in range(5):
+        assert run.step([-1, 0, 2, 1], arm, [0.0, 0.0, 1.0]) == []
+
+
+def test_no_swap_when_the_swapped_bone_fits_the_expected_length_worse() -> None:
+    # expected forearm as long as elbow -> hand marker: the present labeling fits it better
+    run, arm = _Run(expected=float(np.linalg.norm(_arm(50.0)[2]))), _arm(50.0)
+    for _ in range(5):
+        assert run.step([-1, 0, 2, 1], arm, [0.0, 1.0, 0.0]) == []
+
+
+def test_no_swap_when_a_joint_is_unseen() -> None:
+    run, arm = _Run(), _arm(50.0)
+    for _ in range(5):
+        assert run.step([-1, -1, 2, 1], arm, [0.0, 1.0, 0.0]) == []
