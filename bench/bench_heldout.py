@@ -3,10 +3,12 @@
 ``bench_robust`` scores every random condition with seeds 1-3, the seeds every change of the
 tracker was measured on while it was developed: a change kept because it helped those draws
 of dropouts and ghosts may have helped only them. This bench draws the same conditions with
-other seeds (4-9 unless ``BENCH_HELDOUT_SEEDS``) on every real capture, so the table shows how
-far the figures of ``bench_robust`` carry over to occlusions and ghosts the tracker was not
-developed on. Same frames, scoring and trackers as ``bench_robust`` (its :func:`rows`, so
-``BENCH_ROBUST_ONLY`` and ``BENCH_ROBUST_RATES`` select rows here too); only the seeds differ.
+other seeds (10-15 unless ``BENCH_HELDOUT_SEEDS``) on every real capture, so the table shows
+how far the figures of ``bench_robust`` carry over to occlusions and ghosts the tracker was not
+developed on. Seeds held out are used up once a change is found by looking at them: 4-9 until
+session 13, whose fold repair (``robust.folds``) came from a run of seed 5. Same frames,
+scoring and trackers as ``bench_robust`` (its :func:`rows`, so ``BENCH_ROBUST_ONLY`` and
+``BENCH_ROBUST_RATES`` select rows here too); only the seeds differ.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import os
 
 from bench import bench_robust as br
 
-SEEDS = tuple(int(x) for x in os.environ.get("BENCH_HELDOUT_SEEDS", "4,5,6,7,8,9").split(","))
+SEEDS = tuple(int(x) for x in os.environ.get("BENCH_HELDOUT_SEEDS", "10,11,12,13,14,15").split(","))
 CONDITIONS = ("occlusion", "both")
 
 

@@ -133,11 +133,12 @@ class LengthModel:
         self.mean[rest] = ref[rest] * scale
         self.var[rest] = (spread * self.mean[rest] / 3.0) ** 2
 
-    def forget(self, mask: NDArray[np.bool_]) -> None:
-        """The lengths at ``mask`` (m,) back to never measured (mean 0: no guess; a bone's
-        guess is then :meth:`fill_unmeasured`'s)."""
+    def forget(self, mask: NDArray[np.bool_], ref: FloatArray | None = None) -> None:
+        """The lengths at ``mask`` (m,) back to never measured: mean ``ref`` (as
+        :meth:`from_reference` starts), or 0 (no guess; a bone's guess is then
+        :meth:`fill_unmeasured`'s)."""
         self._sigma = None
-        self.mean[mask] = 0.0
+        self.mean[mask] = 0.0 if ref is None else ref[mask]
         self.var[mask] = 0.0
         self.count[mask] = 0.0
 

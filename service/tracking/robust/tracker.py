@@ -150,6 +150,8 @@ class _Subject:
     # per limited joint-child pair (:mod:`folds`): frames folded in a row, and with which ids
     fold_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     fold_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
+    stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
 
 
 def at_child_end(
@@ -218,6 +220,7 @@ class RobustTracker:
         # the learned length (the shift taught it; on PiG's walk both arms were shifted, so
         # not the twin's either).
         self._fold_expected = self._bone_ref[self._fold_joint]
+        self._head_child = par == 0
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -481,6 +484,7 @@ class RobustTracker:
             buffers=TrackingBuffers.empty(nj, self.params.kmax_track + 1),
             fold_count=np.zeros(self._fold_joint.shape[0], np.int64),
             fold_ids=np.full((self._fold_joint.shape[0], 2), -1, np.int64),
+            stale=np.zeros(nj, np.bool_),
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
@@ -897,6 +901,7 @@ class RobustTracker:
         bn._sigma, pr._sigma = bsig, psig
         pos = m.pos
         remember_ids(midx, ids, subj.agree, subj.lost_id, subj.prev_id, subj.agree_n, subj.agreed)
+        self._forget_unconfirmed_torso(subj, midx, t)
         m.t = t
         sk._sigma = None
         if any_seen:
@@ -1268,6 +1273,28 @@ class RobustTracker:
             return
         self._forget_lengths(subj, gone)
         subj.start_ids = np.where(gone, -1, subj.start_ids)
+
+    def _forget_unconfirmed_torso(self, subj: _Subject, midx: IntArray, t: float) -> None:
+        """A torso joint unseen for ``lost_after_s`` while its subject is tracked forgets, once,
+        the lengths it cannot confirm: its bone, its torso pairs, its children's bones.
+
+        Lengths a wrong start taught keep the joint's own marker out for good: CMU 85_12
+        occlusion seed 5, the left wrist's marker, hanging by the hip, started as the left
+        pelvis; once the wrist took it back, the pelvis' head distance and torso pairs (the
+        wrist's) left the true pelvis marker unlabeled for 4 s. Limbs keep theirs: a limb joint
+        back from a long occlusion without its lengths took ghosts (the 20 occlusion / both
+        rows of seeds 1-3: 99.40 -> 99.04 %), and a torso joint has three pairs to check it.
+        """
+        subj.stale &= midx < 0
+        seen_t = subj.motion.seen_t
+        gone = self._head_child & ~subj.stale & np.isfinite(seen_t)
+        gone &= t - seen_t > self.params.lost_after_s
+        if not gone.any():
+            return
+        subj.stale |= gone
+        self._forget_lengths(subj, gone)
+        tp = self.topo
+        subj.pairs.forget(gone[tp.pair_a] | gone[tp.pair_b], self._pair_ref)
 
     def _forget_lengths(self, subj: _Subject, joints: BoolArray) -> None:
         """What markers wrongly taken by ``joints`` (J,) taught: their bones, their children's,

@@ -380,6 +380,12 @@ _REAL_CASES = {
     # (84.7 %). A limb folded past its joint's max_bend swaps the two markers.
     "a-hand-marker-shifted-to-a-hidden-wrist-swaps-back-when-the-wrist-returns": (
         "btk_pig_motion_flatfoot_full", "occlusion", 5, 8.0, None, 0.92),
+    # CMU 85_12, the left pelvis marker hidden at the start: the left wrist's, hanging by the
+    # hip, started as the left pelvis, and once the wrist took it back the lengths it taught
+    # kept the pelvis' own marker unlabeled for 4 s (91.0 %). A torso joint unseen for 1 s
+    # while tracked forgets the lengths it cannot confirm.
+    "a-torso-joint-forgets-lengths-a-wrong-start-taught-it": (
+        "cmu_85_12", "occlusion", 5, 8.0, None, 0.93),
     # Both hands hidden at the start (PiG motion): with "not seen" at two saturated terms the
     # exact start solve shifted the left arm down a joint (a spare as elbow, the elbow's marker
     # as wrist, the pelvis marker as hand, the wrist's as pelvis) and the wrong lengths it
