@@ -22,7 +22,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def pair_cost(
     pa: FloatArray, sa: float, pb: FloatArray, sb: float, length: float, sigma: float, cap: float
 ) -> float:
@@ -36,7 +36,7 @@ def pair_cost(
     return min(0.5 * e * e / s2, cap)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def direction_cost(
     child: FloatArray, parent: FloatArray, direction: FloatArray, weight: float
 ) -> float:

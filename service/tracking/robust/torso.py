@@ -21,7 +21,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def chirality_cost(
     left: FloatArray, right: FloatArray, axis: FloatArray, width: float, weight: float
 ) -> float:
