@@ -61,10 +61,17 @@ def keep_bones(
 
 @numba.njit(cache=True)
 def _place(pos: FloatArray, j: int, anchor: int, length: float) -> None:
-    d = pos[j] - pos[anchor]
-    n = np.sqrt(np.sum(d * d))
+    # Element by element, in the order of ``d = pos[j] - pos[anchor]; np.sum(d * d)``: the
+    # same bits, without the four temporary arrays (a heap allocation each, ~50 a frame).
+    d0 = pos[j, 0] - pos[anchor, 0]
+    d1 = pos[j, 1] - pos[anchor, 1]
+    d2 = pos[j, 2] - pos[anchor, 2]
+    n = np.sqrt(0.0 + d0 * d0 + d1 * d1 + d2 * d2)
     if n > 1e-9 and np.isfinite(n):
-        pos[j] = pos[anchor] + d * (length / n)
+        s = length / n
+        pos[j, 0] = pos[anchor, 0] + d0 * s
+        pos[j, 1] = pos[anchor, 1] + d1 * s
+        pos[j, 2] = pos[anchor, 2] + d2 * s
 
 
 @dataclass(slots=True)
