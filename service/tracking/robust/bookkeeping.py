@@ -112,15 +112,19 @@ def take_labeling(
     any_seen = False
     for j in range(nj):
         seen[j] = midx[j] >= 0 or j == 0
+        # Element-wise: a row view is a refcounted array (see chains.pair_cost).
         if j == 0:
-            meas[j, :] = head_pos
+            for c in range(3):
+                meas[j, c] = head_pos[c]
             mid[j] = -1
         elif seen[j]:
-            meas[j, :] = markers[midx[j]]
+            for c in range(3):
+                meas[j, c] = markers[midx[j], c]
             mid[j] = ids[midx[j]]
             any_seen = True
         else:
-            meas[j, :] = pred[j]
+            for c in range(3):
+                meas[j, c] = pred[j, c]
             mid[j] = -1
     pos = out_pos
     update_motion(t, t_prev, meas, seen, mid, pred, head_rot, yaw, parents, damping_s, motion_alpha,

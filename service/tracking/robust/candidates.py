@@ -96,7 +96,8 @@ def select_among(
     keys = np.empty(n)
     order = np.empty(max(n, 1), np.int64)
     for j in range(nj):
-        cpos[j, 0, :] = pred[j]
+        for c in range(3):  # element-wise: a row view is a refcounted array (see chains)
+            cpos[j, 0, c] = pred[j, c]
         csig[j, 0] = sigma[j]
         unary[j, 0] = miss_cost[j]
         s2 = sigma[j] * sigma[j]
@@ -121,7 +122,8 @@ def select_among(
                 break
             m = r + 1
             cidx[j, m] = i
-            cpos[j, m, :] = markers[i]
+            for c in range(3):
+                cpos[j, m, c] = markers[i, c]
             d2 = keys[i] + (1e12 if keys[i] < -1e11 else 0.0)
             u = min(0.5 * d2 / s2, unary_cap) + extra[j]
             if last_ids[j] >= 0 and marker_ids[i] == last_ids[j]:

@@ -259,12 +259,14 @@ def total_labeling_cost(
     s = np.empty(nj)
     for j in range(nj):
         seen[j] = midx[j] >= 0 or j == 0
-        if j == 0:
-            pos[j, :] = head_pos
-        elif midx[j] >= 0:
-            pos[j, :] = markers[midx[j]]
-        else:
-            pos[j, :] = pred[j]
+        # Element-wise: a row view is a refcounted array (see chains.pair_cost).
+        for k in range(3):
+            if j == 0:
+                pos[j, k] = head_pos[k]
+            elif midx[j] >= 0:
+                pos[j, k] = markers[midx[j], k]
+            else:
+                pos[j, k] = pred[j, k]
         s[j] = noise_mm if seen[j] else sig[j]
     c = labeling_cost(
         parents, pair_a, pair_b, chir_left, chir_right, pos, s, seen, bone_len, bone_sig,

@@ -225,7 +225,8 @@ def free_candidates(
     order = np.empty(max(n, 1), np.int64)
     for j in range(1, nj):
         p = parents[j]
-        cpos[j, 0, :] = prior[j]
+        for c in range(3):  # element-wise: a row view is a refcounted array (see chains)
+            cpos[j, 0, c] = prior[j, c]
         csig[j, 0] = prior_sig[j, 1]
         unary[j, 0] = miss_cost
         for i in range(n):
@@ -238,10 +239,9 @@ def free_candidates(
                     break
                 if a == 0 and p != 0:
                     continue  # a virtual parent does not anchor a child
-                q = cpos[p, a]
                 d2 = 0.0
                 for c in range(3):
-                    t = markers[i, c] - q[c]
+                    t = markers[i, c] - cpos[p, a, c]
                     d2 += t * t
                 if lo[j] * lo[j] <= d2 <= hi[j] * hi[j]:
                     ok = True
@@ -265,7 +265,8 @@ def free_candidates(
                 break
             m = r + 1
             cidx[j, m] = i
-            cpos[j, m, :] = markers[i]
+            for c in range(3):
+                cpos[j, m, c] = markers[i, c]
             unary[j, m] = min(0.5 * keys[i], prior_cap)
     return cidx, cpos, csig, unary
 
