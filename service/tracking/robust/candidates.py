@@ -102,16 +102,17 @@ def select_among(
         unary[j, 0] = miss_cost[j]
         s2 = sigma[j] * sigma[j]
         for i in range(n):
+            keys[i] = np.inf
+            if not allowed[j, i]:  # most are not (a reserved id, the reach): no distance
+                continue
             d2 = 0.0
             for c in range(3):
                 t = markers[i, c] - pred[j, c]
                 d2 += t * t
             same = last_ids[j] >= 0 and marker_ids[i] == last_ids[j]
             g = gate[j] * (2.0 if same else 1.0)
-            if allowed[j, i] and d2 <= g * g and np.isfinite(d2):
+            if d2 <= g * g and np.isfinite(d2):
                 keys[i] = d2 - (1e12 if same else 0.0)
-            else:
-                keys[i] = np.inf
         count = smallest_k(keys, min(kmax, n), order)
         if count < 0:
             order = np.argsort(keys)
