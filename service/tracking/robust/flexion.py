@@ -84,38 +84,52 @@ def trunk_frame(
 ) -> FloatArray:
     """(3, 3) columns (right, forward, up): up from the centroid of the torso joints ``use``
     (J,) of ``pos`` (J, 3) to the head, right along their left -> right twins; ``fallback``
-    where they do not define one. Also the frame of a lying person's start."""
-    c = np.zeros(3)
+    where they do not define one. Also the frame of a lying person's start.
+
+    Component by component, in the order of the array expressions it replaces (``c / n``,
+    ``np.sum(up * up)`` from 0, ``r - np.sum(r * up) * up``, ``np.cross(up, r)``): the same
+    bits without a dozen temporary arrays and row views (it runs twice a frame)."""
+    c0 = c1 = c2 = 0.0
     n = 0
     for t in range(torso.shape[0]):
         j = torso[t]
         if use[j]:
-            c += pos[j]
+            c0 += pos[j, 0]
+            c1 += pos[j, 1]
+            c2 += pos[j, 2]
             n += 1
     if n == 0:
         return fallback
-    up = head - c / n
-    nu = np.sqrt(np.sum(up * up))
+    u0 = head[0] - c0 / n
+    u1 = head[1] - c1 / n
+    u2 = head[2] - c2 / n
+    nu = np.sqrt(0.0 + u0 * u0 + u1 * u1 + u2 * u2)
     if nu < 1e-6:
         return fallback
-    up = up / nu
-    r = np.zeros(3)
+    u0, u1, u2 = u0 / nu, u1 / nu, u2 / nu
+    r0 = r1 = r2 = 0.0
     npair = 0
     for q in range(left.shape[0]):
-        if use[left[q]] and use[right[q]]:
-            r += pos[right[q]] - pos[left[q]]
+        a, b = left[q], right[q]
+        if use[a] and use[b]:
+            r0 += pos[b, 0] - pos[a, 0]
+            r1 += pos[b, 1] - pos[a, 1]
+            r2 += pos[b, 2] - pos[a, 2]
             npair += 1
     if npair == 0:
         return fallback
-    r = r - np.sum(r * up) * up
-    nr = np.sqrt(np.sum(r * r))
+    dot = 0.0 + r0 * u0 + r1 * u1 + r2 * u2
+    r0, r1, r2 = r0 - dot * u0, r1 - dot * u1, r2 - dot * u2
+    nr = np.sqrt(0.0 + r0 * r0 + r1 * r1 + r2 * r2)
     if nr < 1e-6:
         return fallback
-    r = r / nr
+    r0, r1, r2 = r0 / nr, r1 / nr, r2 / nr
     out = np.empty((3, 3))
-    out[:, 0] = r
-    out[:, 1] = np.cross(up, r)
-    out[:, 2] = up
+    out[0, 0], out[1, 0], out[2, 0] = r0, r1, r2
+    out[0, 1] = u1 * r2 - u2 * r1
+    out[1, 1] = u2 * r0 - u0 * r2
+    out[2, 1] = u0 * r1 - u1 * r0
+    out[0, 2], out[1, 2], out[2, 2] = u0, u1, u2
     return out
 
 
@@ -144,17 +158,20 @@ def learn_flexion(
     for t in range(torso.shape[0]):
         j = torso[t]
         if midx[j] >= 0 and agree[j]:
-            pos[j] = markers[midx[j]]
+            for c in range(3):  # element-wise: a row view is a refcounted array
+                pos[j, c] = markers[midx[j], c]
             use[j] = True
     frame = trunk_frame(head, pos, use, torso, left, right, fallback)
     x = np.empty(4)
+    d = np.empty(3)  # one buffer for every bone, filled as ``markers[a] - markers[b]`` would be
     for i in range(bones.shape[0]):
         j = bones[i]
         q = parents[j]
         if midx[j] < 0 or midx[q] < 0 or not (agree[j] and agree[q]):
             continue
-        d = markers[midx[j]] - markers[midx[q]]
-        d2 = np.sum(d * d)
+        for c in range(3):
+            d[c] = markers[midx[j], c] - markers[midx[q], c]
+        d2 = 0.0 + d[0] * d[0] + d[1] * d[1] + d[2] * d[2]  # np.sum(d * d)'s order
         if d2 < 1e-12:
             continue
         n = np.sqrt(d2)
@@ -214,8 +231,16 @@ def flexion_coefficients(
         for k in range(1, 4):
             m[k, k] += RIDGE_PER_SAMPLE * n
         c = _solve_spd(m, xty[i])
-        out[i, :4] = c
-        rss = yty[i] - 2.0 * np.sum(c * xty[i]) + np.sum(c * (xtx[i] @ c))
+        v = xtx[i] @ c
+        # np.sum(c * xty[i]) and np.sum(c * v) in their order, without the temporaries
+        s_xy = 0.0
+        s_xx = 0.0
+        for k in range(4):
+            out[i, k] = c[k]
+            s_xy += c[k] * xty[i, k]
+        for k in range(4):
+            s_xx += c[k] * v[k]
+        rss = yty[i] - 2.0 * s_xy + s_xx
         out[i, 4] = np.sqrt(max(rss, 0.0) / n)
     return out
 
@@ -238,9 +263,10 @@ def flexion_frame(
     return trunk_frame(head, pred, use, torso, left, right, fallback)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")  # coef's row, not a row view (see chains)
 def _at_direction(
     coef: FloatArray,
+    row: int,
     d: FloatArray,
     n: float,
     frame: FloatArray,
@@ -252,16 +278,16 @@ def _at_direction(
     floor_mm: float,
     cap: float,
 ) -> tuple[float, float]:
-    """(length, sigma) mm of a bone whose fit is ``coef`` (5,) along ``d`` (3,) of norm ``n``.
+    """(length, sigma) mm of a bone whose fit is ``coef[row]`` (5,) along ``d`` (3,) of norm ``n``.
 
     The length is clipped to ``lo_rel..hi_rel`` of the learned one; the sigma is the fit's own
     spread (its rms in d^2 over 2 L: d(d^2) = 2 L dd) on the learned lengths' floor, never wider
     than the learned sigma (which holds every flexion the bone went through)."""
-    l2 = coef[0]
+    l2 = coef[row, 0]
     for k in range(3):
-        l2 += coef[k + 1] * (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
+        l2 += coef[row, k + 1] * (d[0] * frame[0, k] + d[1] * frame[1, k] + d[2] * frame[2, k]) / n
     length = np.sqrt(min(max(l2, (lo_rel * bone_len) ** 2), (hi_rel * bone_len) ** 2))
-    sd = max(floor_rel * length + floor_mm, 1.5 * coef[4] / length) / np.sqrt(2.0 * cap)
+    sd = max(floor_rel * length + floor_mm, 1.5 * coef[row, 4] / length) / np.sqrt(2.0 * cap)
     return length, min(sd, bone_sig)
 
 
@@ -295,6 +321,7 @@ def flexed_unary(
     predicted at. A bone whose parent was not ``measured`` (J,) last frame keeps its learned
     length (its prediction drifts, and so would the directions)."""
     k1 = cidx.shape[1]
+    d = np.empty(3)  # one buffer, filled as ``cpos[j, a] - pred[q]`` would be
     for i in range(bones.shape[0]):
         j = bones[i]
         q = parents[j]
@@ -303,11 +330,12 @@ def flexed_unary(
         for a in range(1, k1):
             if cidx[j, a] < 0 or not np.isfinite(unary[j, a]):
                 continue
-            d = cpos[j, a] - pred[q]
-            n = np.sqrt(np.sum(d * d))
+            for c in range(3):
+                d[c] = cpos[j, a, c] - pred[q, c]
+            n = np.sqrt(0.0 + d[0] * d[0] + d[1] * d[1] + d[2] * d[2])  # np.sum(d * d)'s order
             if n < 1e-6:
                 continue
-            length, sd = _at_direction(coef[i], d, n, frame, bone_len[j], bone_sig[j], lo_rel,
+            length, sd = _at_direction(coef, i, d, n, frame, bone_len[j], bone_sig[j], lo_rel,
                                        hi_rel, floor_rel, floor_mm, cap)  # fmt: skip
             s2 = bone_sig[j] ** 2 + csig[j, a] ** 2 + noise * noise
             s2d = sd * sd + csig[j, a] ** 2 + noise * noise
@@ -339,15 +367,17 @@ def flexed_bones(
     tracking solve prices it (:func:`flexed_unary`)."""
     bl = bone_len.copy()
     bs = bone_sig.copy()
+    d = np.empty(3)  # one buffer, filled as ``markers[a] - markers[b]`` would be
     for i in range(bones.shape[0]):
         j = bones[i]
         q = parents[j]
         if not np.isfinite(coef[i, 0]) or not measured[q] or midx[j] < 0 or midx[q] < 0:
             continue
-        d = markers[midx[j]] - markers[midx[q]]
-        n = np.sqrt(np.sum(d * d))
+        for c in range(3):
+            d[c] = markers[midx[j], c] - markers[midx[q], c]
+        n = np.sqrt(0.0 + d[0] * d[0] + d[1] * d[1] + d[2] * d[2])  # np.sum(d * d)'s order
         if n < 1e-6:
             continue
-        bl[j], bs[j] = _at_direction(coef[i], d, n, frame, bone_len[j], bone_sig[j], lo_rel,
+        bl[j], bs[j] = _at_direction(coef, i, d, n, frame, bone_len[j], bone_sig[j], lo_rel,
                                      hi_rel, floor_rel, floor_mm, cap)  # fmt: skip
     return bl, bs
