@@ -149,6 +149,18 @@ def _any_move(tracked: IntArray, free_: IntArray) -> bool:
 
 
 @numba.njit(cache=True)
+def same_labels(tracked: IntArray, free_: IntArray) -> bool:
+    """Whether the two labelings (J,) are one: then the state-free one proposes nothing (no
+    marker sits on two joints, :func:`relabelings`; none replaces another,
+    :func:`replacement_joints`), and the tracker need not ask (most frames of a steady
+    capture: two compiled calls fewer)."""
+    for j in range(tracked.shape[0]):  # noqa: SIM110 (a loop compiles; all(generator) not)
+        if tracked[j] != free_[j]:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def any_returning(labels: IntArray, seen_t: NDArray[np.float64], t_prev: float) -> bool:
     """Whether a joint other than the head takes a marker (``labels`` (J,) >= 0) while it was
     not measured in the last frame processed (``seen_t < t_prev``)."""

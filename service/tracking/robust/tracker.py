@@ -65,6 +65,7 @@ from service.tracking.robust.reid import (
     any_returning,
     relabelings,
     replacement_joints,
+    same_labels,
     takes_coexisting,
 )
 from service.tracking.robust.solver import (
@@ -832,12 +833,14 @@ class RobustTracker:
         subj.agree = agree
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
-        proposals = [
-            (hyb, tuple(np.flatnonzero(hyb != midx).tolist()))
-            for hyb in relabelings(midx, fidx)
-            if not (p.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0))
-        ]
-        proposals += self._replacements(subj, midx, fidx, ids)
+        proposals: list[tuple[IntArray, tuple[int, ...]]] = []
+        if not same_labels(midx, fidx):  # one labeling proposes no correction of itself
+            proposals = [
+                (hyb, tuple(np.flatnonzero(hyb != midx).tolist()))
+                for hyb in relabelings(midx, fidx)
+                if not (p.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0))
+            ]
+            proposals += self._replacements(subj, midx, fidx, ids)
         adopt = midx.copy() if proposals else midx
         for hyb, key in proposals:
             # Nor may a move give an occluded joint a marker that was in view beside its own

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.tracking.robust.reid import relabelings
+from service.tracking.robust.reid import relabelings, replacement_joints, same_labels
 
 
 def _a(*xs: int) -> np.ndarray:
@@ -30,3 +30,20 @@ def test_a_shift_leaves_the_joint_empty_when_the_free_solve_has_nothing_for_it()
 
 def test_no_move_no_proposal() -> None:
     assert relabelings(_a(-1, 3, 4), _a(-1, 3, -1)) == []
+
+
+def test_one_labeling_proposes_nothing() -> None:
+    """The tracker skips both proposal kinds where :func:`same_labels` holds."""
+    rng = np.random.default_rng(0)
+    none = np.zeros(0, np.int64)
+    for _ in range(300):
+        tracked = rng.integers(-1, 6, 7)
+        tracked[0] = -1
+        assert same_labels(tracked, tracked.copy())
+        assert relabelings(tracked, tracked.copy()) == []
+        agree_n = np.zeros(7, np.int64)
+        ids = np.arange(6, dtype=np.int64)
+        assert replacement_joints(tracked, tracked.copy(), agree_n, 3, ids, none, none).size == 0
+        other = tracked.copy()
+        other[rng.integers(1, 7)] = 9
+        assert not same_labels(tracked, other)
