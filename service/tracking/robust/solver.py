@@ -297,6 +297,16 @@ def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int
 
 
 @numba.njit(cache=True)
+def available_to(valid: BoolArray, owned: IntArray, subject: int) -> BoolArray:
+    """(n,) the ``valid`` markers no subject but ``subject`` holds in ``owned``
+    (:func:`claim_markers`): ``valid & ~((owned >= 0) & (owned != subject))`` in one pass."""
+    out = np.empty(valid.shape[0], np.bool_)
+    for i in range(valid.shape[0]):
+        out[i] = valid[i] and (owned[i] < 0 or owned[i] == subject)
+    return out
+
+
+@numba.njit(cache=True)
 def _held_into(cidx: IntArray, slots: IntArray, out: IntArray) -> None:
     """(J,) marker index per joint for ``slots`` into ``out`` (:func:`assigned_markers`)."""
     for j in range(slots.shape[0]):

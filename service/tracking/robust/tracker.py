@@ -72,6 +72,7 @@ from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
     Problem,
     assigned_markers,
+    available_to,
     claim_markers,
     slots_cost,
     solve_exclusive,
@@ -316,8 +317,7 @@ class RobustTracker:
         for s, (subj, pos, rot, pred, sig) in enumerate(active):
             if subj.committed:
                 # Markers another subject holds are not this one's (alone: none are).
-                others = (owned >= 0) & (owned != s) if len(active) > 1 else None
-                available = valid if others is None else valid & ~others
+                available = valid if len(active) == 1 else available_to(valid, owned, s)
                 res, n = self._finish_tracking(subj, labels[s], markers, ids, available, pos,
                                                rot, pred, sig, t, problems[s].axis)  # fmt: skip
                 reinit += n

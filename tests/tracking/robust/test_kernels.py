@@ -711,7 +711,7 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
         unlabeled_valid,
         valid_rows,
     )
-    from service.tracking.robust.solver import claim_markers
+    from service.tracking.robust.solver import available_to, claim_markers
 
     rng = np.random.default_rng(seed)
     markers = rng.normal(0, 500, (9, 3))
@@ -750,6 +750,9 @@ def test_frame_glue_kernels_match_numpy(seed: int) -> None:
         got_idx = claim_markers(cidx, slots, owned, s)
         np.testing.assert_array_equal(got_idx, midx)
         np.testing.assert_array_equal(owned, ref_owned)
+        for r in range(3):  # the former expression of RobustTracker._update
+            want_free = valid & ~((owned >= 0) & (owned != r))
+            np.testing.assert_array_equal(available_to(valid, owned, r), want_free)
         rows.append(got_idx)
     mask = np.zeros(9, np.bool_)
     got_mask = mask.copy()
