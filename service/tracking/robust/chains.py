@@ -22,6 +22,10 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
+# Inlined into their callers (the solvers call them ~10^4 times a frame): a call passes each
+# array argument, here a row view, as a refcounted array object, two atomic updates per
+# argument per call (perf on the re-identification solve: 70 -> 45 us a frame inlined). The
+# kernels copy rows element by element for the same reason.
 @numba.njit(cache=True, inline="always")
 def pair_cost(
     pa: FloatArray, sa: float, pb: FloatArray, sb: float, length: float, sigma: float, cap: float
