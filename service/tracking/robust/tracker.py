@@ -1278,20 +1278,25 @@ class RobustTracker:
         subj.start_ids = np.where(gone, -1, subj.start_ids)
 
     def _forget_unconfirmed_torso(self, subj: _Subject, midx: IntArray, t: float) -> None:
-        """A torso joint unseen for ``lost_after_s`` while its subject is tracked forgets, once,
-        the lengths it cannot confirm: its bone, its torso pairs, its children's bones.
+        """A torso joint unseen for ``lost_after_s`` while its subject is tracked, whose bone
+        was measured for less than ``learn_window_s``, forgets, once, the lengths it cannot
+        confirm: its bone, its torso pairs, its children's bones.
 
         Lengths a wrong start taught keep the joint's own marker out for good: CMU 85_12
         occlusion seed 5, the left wrist's marker, hanging by the hip, started as the left
         pelvis; once the wrist took it back, the pelvis' head distance and torso pairs (the
-        wrist's) left the true pelvis marker unlabeled for 4 s. Limbs keep theirs: a limb joint
-        back from a long occlusion without its lengths took ghosts (the 20 occlusion / both
-        rows of seeds 1-3: 99.40 -> 99.04 %), and a torso joint has three pairs to check it.
+        wrist's) left the true pelvis marker unlabeled for 4 s. Lengths measured for a whole
+        learning window are the body's, and are kept: the ``stress`` scenario's left shoulder,
+        tracked 3 s and hidden 2 s, forgot them, took a ghost, and the ghost's length kept its
+        own marker out (99.78 -> 98.87 % on seed 2). Limbs keep theirs: a limb joint back from
+        a long occlusion without its lengths took ghosts (the 20 occlusion / both rows of
+        seeds 1-3: 99.40 -> 99.04 %), and a torso joint has three pairs to check it.
         """
         subj.stale &= midx < 0
         seen_t = subj.motion.seen_t
         gone = self._head_child & ~subj.stale & np.isfinite(seen_t)
         gone &= t - seen_t > self.params.lost_after_s
+        gone &= subj.bones.count < self.params.learn_window_s * self.rate
         if not gone.any():
             return
         subj.stale |= gone

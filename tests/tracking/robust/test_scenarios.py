@@ -73,6 +73,16 @@ def test_head_body_dropouts_keep_the_labels() -> None:
     assert paper.correct < robust.correct - 0.1
 
 
+def test_a_torso_joint_hidden_long_keeps_lengths_it_measured_long() -> None:
+    """``stress`` seed 2: the left shoulder, tracked 3 s and hidden 2 s, forgot its lengths
+    when any torso joint unseen for 1 s did, took a ghost, and the ghost's length kept its own
+    marker out for 0.9 s (98.87 %). Only lengths measured for less than a learning window are
+    forgotten."""
+    items, rate = _synth("stress", 8.0, seed=2)
+    robust = run("robust", S19, items, rate)
+    assert robust.correct >= 0.995
+
+
 def test_new_ids_every_frame_change_nothing_on_clean_motion() -> None:
     items, rate = _synth("walk", 5.0)
     fresh = apply_condition(items, "new-ids", rate, seed=2)
