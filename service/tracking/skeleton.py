@@ -28,7 +28,7 @@ shipped skeletons give it for the wrists, which a hand cannot fold back over.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -63,14 +63,8 @@ class Skeleton:
     tpose: NDArray[np.float64]
     chains: dict[str, tuple[int, ...]]
     head_axes: NDArray[np.float64]
+    max_bend: NDArray[np.float64]
     description: str = ""
-    max_bend: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-
-    def bend_limits(self) -> NDArray[np.float64]:
-        """(J,) degrees: ``max_bend``, 180 (no limit) where the skeleton gives none."""
-        if self.max_bend.shape[0] == self.n_joints:
-            return self.max_bend.copy()
-        return np.full(self.n_joints, 180.0)
 
     @property
     def n_joints(self) -> int:

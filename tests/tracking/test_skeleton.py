@@ -91,12 +91,12 @@ def test_bad_files_name_the_problem(old: str, new: str, message: str) -> None:
 
 
 def test_max_bend_defaults_to_no_limit_and_the_shipped_wrists_have_one() -> None:
-    assert parse_skeleton(GOOD).bend_limits().tolist() == [180.0] * 4
+    assert parse_skeleton(GOOD).max_bend.tolist() == [180.0] * 4
     bent = parse_skeleton(GOOD.replace("tpose = [0.1, 0.8]", "tpose = [0.1, 0.8]\nmax_bend = 90"))
-    assert bent.bend_limits().tolist() == [180.0, 180.0, 90.0, 180.0]
+    assert bent.max_bend.tolist() == [180.0, 180.0, 90.0, 180.0]
     for name in ("paper-17", "paper-19"):
         sk = load_skeleton(name)
-        limited = {sk.joints[j] for j in np.flatnonzero(sk.bend_limits() < 180.0)}
+        limited = {sk.joints[j] for j in np.flatnonzero(sk.max_bend < 180.0)}
         assert limited == {"l_wrist", "r_wrist"}
 
 

@@ -10,8 +10,9 @@ joint and the bone out of it; the wrist's range is about 80 degrees of flexion, 
 joint centres add some, and the six captures in ``../shared/data`` never pass 105 degrees). A
 fold that lasts ``commit_frames`` frames with the same two markers, where the swapped pair does
 not fold, the marker at the child is the newer of the two, and the swapped bone into the joint
-is nearer the length expected for it (the twin's learned bone, else the reference), is
-undone by swapping the two markers; the caller forgets the lengths the shift taught.
+is nearer the length expected for it (the caller's: the reference, not the learned length the
+shift taught), is undone by swapping the two markers; the caller forgets the lengths the
+shift taught.
 """
 
 from __future__ import annotations

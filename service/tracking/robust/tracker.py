@@ -217,7 +217,7 @@ class RobustTracker:
         self._mirror_chains = skeleton.mirror_chains()
         self._bits = np.left_shift(1, np.arange(self.topo.n_joints, dtype=np.int64))
         self._joint_idx = np.arange(self.topo.n_joints, dtype=np.int64)
-        self._fold_joint, self._fold_child, self._fold_cos = fold_pairs(par, skeleton.bend_limits())
+        self._fold_joint, self._fold_child, self._fold_cos = fold_pairs(par, skeleton.max_bend)
         # The bone into the joint expected under the shift's alternative: the reference, not
         # the learned length (the shift taught it; on PiG's walk both arms were shifted, so
         # not the twin's either).
@@ -863,9 +863,7 @@ class RobustTracker:
             midx = adopt
             agree = agreement(midx, fidx)  # the lengths learn from the adopted labeling
             subj.agree = agree
-            subj.motion.seen_t[changed] = -math.inf  # fresh tracks for the new labels
-            subj.motion.vel[changed] = 0.0
-            subj.streak[changed] = 0
+            self._fresh_tracks(subj, changed)
             reinit = 1
         if self._fold_joint.shape[0]:
             midx, unfolded = self._unfold(subj, midx, markers, ids)
@@ -940,10 +938,15 @@ class RobustTracker:
             midx[w], midx[c] = midx[c], midx[w]
             moved[w] = moved[c] = True
         self._forget_lengths(subj, moved)
-        subj.motion.seen_t[moved] = -math.inf  # fresh tracks for the new labels
-        subj.motion.vel[moved] = 0.0
-        subj.streak[moved] = 0
+        self._fresh_tracks(subj, moved)
         return midx, 1
+
+    @staticmethod
+    def _fresh_tracks(subj: _Subject, joints: BoolArray) -> None:
+        """``joints`` (J,) relabeled: their tracks start over (no velocity, no streak)."""
+        subj.motion.seen_t[joints] = -math.inf
+        subj.motion.vel[joints] = 0.0
+        subj.streak[joints] = 0
 
     def _replacements(
         self, subj: _Subject, midx: IntArray, fidx: IntArray, ids: IntArray

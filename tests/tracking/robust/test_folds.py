@@ -51,7 +51,7 @@ def test_pairs_are_the_children_of_limited_joints_below_a_parent_marker() -> Non
     assert children.tolist() == [3]
     assert cos[0] == pytest.approx(-0.5)
     sk = load_skeleton("paper-17")
-    joints, children, _ = fold_pairs(sk.parents, sk.bend_limits())
+    joints, children, _ = fold_pairs(sk.parents, sk.max_bend)
     names = {(sk.joints[w], sk.joints[c]) for w, c in zip(joints, children, strict=True)}
     assert names == {("l_wrist", "l_hand"), ("r_wrist", "r_hand")}
 
