@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ipaddress
+import math
 import platform
 import socket
 import struct
@@ -145,6 +146,7 @@ class UdpReceiver:
         self._cost = 0.0  # smoothed CPU s per handled datagram
         self._bytes = 0.0  # smoothed bytes per handled datagram
         self._arrivals: deque[float] = deque(maxlen=ARRIVALS)
+        self._last_kernel_perf = -math.inf  # the newest kernel stamp, on perf_counter
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stamped = _enable_kernel_timestamps(sock) and clock is time.perf_counter
 
@@ -164,6 +166,7 @@ class UdpReceiver:
         sock, clock, wall, stamped = self.sock, self.clock, self.wall_clock, self._stamped
         arrivals = self._arrivals
         batch: list[tuple[bytes, Any, float, float]] = []
+        kernels: list[float | None] = []
         while len(batch) < MAX_BATCH:
             try:
                 if stamped:
@@ -177,12 +180,29 @@ class UdpReceiver:
                 self.errors += 1
                 log_event(_log, "udp_error", error=str(exc))
                 break
-            now, now_wall = clock(), wall()
             kernel = _kernel_time(anc)
-            if kernel is not None and 0.0 <= now_wall - kernel < 60.0:
-                now_wall, now = kernel, now - (now_wall - kernel)
-            batch.append((data, addr, now_wall, now))
-            arrivals.append(now)
+            if kernel is None:
+                batch.append((data, addr, wall(), clock()))
+            else:
+                batch.append((data, addr, kernel, 0.0))
+            kernels.append(kernel)
+        if stamped and batch:
+            # one reading of both clocks maps the batch's kernel stamps onto perf_counter: a
+            # reading per datagram jitters by microseconds, enough to reorder datagrams that
+            # arrived microseconds apart; the kernel queue is FIFO, so stamps never go back
+            now, now_wall = clock(), wall()
+            last = self._last_kernel_perf
+            for i, kernel in enumerate(kernels):
+                data, addr, received_wall, received = batch[i]
+                if kernel is not None:
+                    if 0.0 <= now_wall - kernel < 60.0:
+                        received = max(now - (now_wall - kernel), last)
+                    else:  # a wall clock step: the read time is the best we have
+                        received_wall, received = now_wall, now
+                    last = received
+                    batch[i] = (data, addr, received_wall, received)
+            self._last_kernel_perf = last
+        arrivals.extend(item[3] for item in batch)
         return batch
 
     def _drain(self) -> None:

@@ -74,6 +74,38 @@ async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order(
     assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
 
 
+async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
+    # the kernel stamps on the wall clock; mapping each stamp with its own reading of both
+    # clocks let their jitter reorder datagrams that arrived microseconds apart (a CI failure)
+    got: list[tuple[bytes, float]] = []
+    n = 200
+    done = asyncio.Event()
+    jitter = iter([0.0, 3e-4] * (10 * n))
+
+    def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
+        got.append((data, t0))
+        if len(got) == n:
+            done.set()
+
+    sock = make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20)
+    receiver = UdpReceiver(sock, handler, wall_clock=lambda: time.time() + next(jitter, 0.0))
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        stamped = await kernel_stamps_live(receiver, tx, got)
+        for k in range(n):
+            tx.sendto(f"fr {k}\r\n".encode(), receiver.address)
+        time.sleep(0.02)  # noqa: ASYNC251 (all wait in the kernel, read in one wake-up)
+        await asyncio.wait_for(done.wait(), 5)
+    finally:
+        tx.close()
+        await receiver.close()
+    if not stamped:
+        pytest.skip(NO_STAMPS)
+    assert [d for d, _ in got] == [f"fr {k}\r\n".encode() for k in range(n)]
+    assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
+
+
 async def test_handler_errors_are_logged_and_the_next_datagram_still_arrives() -> None:
     got: list[bytes] = []
     done = asyncio.Event()
