@@ -194,6 +194,35 @@ def remember_ids(
 
 
 @numba.njit(cache=True)
+def unconfirmed_torso(
+    stale: BoolArray,
+    midx: IntArray,
+    seen_t: FloatArray,
+    head_child: BoolArray,
+    count: FloatArray,
+    t: float,
+    lost_after: float,
+    min_count: float,
+) -> tuple[BoolArray, bool]:
+    """The head's children (``head_child``) unseen for longer than ``lost_after`` whose bone
+    was measured fewer than ``min_count`` times and that have not forgotten since they were
+    last measured (``stale``, updated in place: a measured joint may forget again), and
+    whether there is one (most frames: none, and nothing else to do)."""
+    nj = midx.shape[0]
+    gone = np.zeros(nj, np.bool_)
+    some = False
+    for j in range(nj):
+        if midx[j] >= 0:
+            stale[j] = False
+        if (head_child[j] and not stale[j] and np.isfinite(seen_t[j])
+                and t - seen_t[j] > lost_after and count[j] < min_count):  # fmt: skip
+            gone[j] = True
+            stale[j] = True
+            some = True
+    return gone, some
+
+
+@numba.njit(cache=True)
 def agreement(midx: IntArray, fidx: IntArray) -> BoolArray:
     """(J,) joints the tracked labeling ``midx`` and the state-free ``fidx`` give one marker."""
     out = np.empty(midx.shape[0], np.bool_)

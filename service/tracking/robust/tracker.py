@@ -36,7 +36,13 @@ from service.tracking.robust.bones import (
     skip_lengths,
     twin_scaled_bones,
 )
-from service.tracking.robust.bookkeeping import agreement, remember_ids, take_labeling, vanished
+from service.tracking.robust.bookkeeping import (
+    agreement,
+    remember_ids,
+    take_labeling,
+    unconfirmed_torso,
+    vanished,
+)
 from service.tracking.robust.candidates import (
     TrackingBuffers,
     born_times,
@@ -1295,14 +1301,12 @@ class RobustTracker:
         a long occlusion without its lengths took ghosts (the 20 occlusion / both rows of
         seeds 1-3: 99.40 -> 99.04 %), and a torso joint has three pairs to check it.
         """
-        subj.stale &= midx < 0
-        seen_t = subj.motion.seen_t
-        gone = self._head_child & ~subj.stale & np.isfinite(seen_t)
-        gone &= t - seen_t > self.params.lost_after_s
-        gone &= subj.bones.count < self.params.learn_window_s * self.rate
-        if not gone.any():
+        p = self.params
+        gone, some = unconfirmed_torso(subj.stale, midx, subj.motion.seen_t, self._head_child,
+                                       subj.bones.count, t, p.lost_after_s,
+                                       p.learn_window_s * self.rate)  # fmt: skip
+        if not some:
             return
-        subj.stale |= gone
         self._forget_lengths(subj, gone)
         tp = self.topo
         subj.pairs.forget(gone[tp.pair_a] | gone[tp.pair_b], self._pair_ref)

@@ -1111,3 +1111,27 @@ def test_agreement_and_vanished_match_the_numpy_expressions(seed: int) -> None:
         present = rng.choice(15, n, replace=False).astype(np.int64)
         want = (start_ids >= 0) & ~np.isin(start_ids, present)
         np.testing.assert_array_equal(vanished(start_ids, present), want)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_unconfirmed_torso_matches_the_numpy_expression(seed: int) -> None:
+    """The torso-forgetting selection against the numpy code it replaced in the tracker."""
+    from service.tracking.robust.bookkeeping import unconfirmed_torso
+
+    rng = np.random.default_rng(seed)
+    nj = 9
+    head_child = rng.random(nj) < 0.5
+    for _ in range(30):
+        stale = rng.random(nj) < 0.3
+        midx = np.where(rng.random(nj) < 0.5, rng.integers(0, 8, nj), -1).astype(np.int64)
+        seen_t = np.where(rng.random(nj) < 0.15, -np.inf, rng.uniform(0.0, 3.0, nj))
+        count = rng.integers(0, 200, nj).astype(np.float64)
+        want_stale = stale & (midx < 0)
+        want = head_child & ~want_stale & np.isfinite(seen_t)
+        want &= 3.0 - seen_t > 1.0
+        want &= count < 120.0
+        want_stale |= want
+        got, some = unconfirmed_torso(stale, midx, seen_t, head_child, count, 3.0, 1.0, 120.0)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(stale, want_stale)
+        assert some is bool(want.any())
