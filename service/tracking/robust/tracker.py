@@ -69,6 +69,7 @@ from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
     any_returning,
+    empties_confirmed,
     relabelings,
     replacement_joints,
     same_labels,
@@ -854,6 +855,14 @@ class RobustTracker:
             # the right shoulder's marker, under one id for seconds, to a knee hidden a frame
             # before, the shoulder's stretched torso pairs costing more than "not seen".
             if takes_coexisting(hyb, midx, subj.coexisted):
+                continue
+            # Nor may it leave a torso joint empty whose marker the state-free solve has
+            # confirmed for ``lost_after_s`` (the time after which a joint counts as lost; here,
+            # as found): CMU 85_02's handspring squeezes the trunk, its torso pairs cost more
+            # than "not seen", and the state-free solve gave the left shoulder's marker, agreed
+            # for seconds, to the hidden elbow; the shoulder then stayed out for 1.1 s.
+            if empties_confirmed(hyb, midx, subj.agree_n, self._head_child,
+                                 p.lost_after_s * self.rate):  # fmt: skip
                 continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)

@@ -474,6 +474,12 @@ _REAL_CASES = {
     # and a thigh pointing up the trunk is far too long.
     "a-re-identification-move-prices-limb-roots-at-their-directions-length": (
         "cmu_85_02", "occlusion", 3, 8.0, None, 0.975),
+    # The same handspring later on: the squeezed trunk's torso pairs cost more than "not
+    # seen", and a re-identification move gave the left shoulder's marker, confirmed by the
+    # state-free solve for seconds, to the hidden left knee for 0.45 s (98.3 %). A move may
+    # not leave empty a torso joint whose marker was confirmed for ``lost_after_s``.
+    "a-confirmed-torso-marker-stays-with-its-joint": (
+        "cmu_85_02", "occlusion", 3, 8.0, None, 0.99),
 }  # fmt: skip
 
 
