@@ -860,7 +860,7 @@ class RobustTracker:
             # confirmed for ``lost_after_s`` (the time after which a joint counts as lost; here,
             # as found): CMU 85_02's handspring squeezes the trunk, its torso pairs cost more
             # than "not seen", and the state-free solve gave the left shoulder's marker, agreed
-            # for seconds, to the hidden elbow; the shoulder then stayed out for 1.1 s.
+            # for seconds, to the hidden left knee for 0.45 s.
             if empties_confirmed(hyb, midx, subj.agree_n, self._head_child,
                                  p.lost_after_s * self.rate):  # fmt: skip
                 continue

@@ -1114,9 +1114,11 @@ def test_agreement_and_vanished_match_the_numpy_expressions(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(8))
-def test_unconfirmed_torso_matches_the_numpy_expression(seed: int) -> None:
-    """The torso-forgetting selection against the numpy code it replaced in the tracker."""
+def test_torso_kernels_match_the_numpy_expressions(seed: int) -> None:
+    """The torso forgetting's selection and the torso guard of re-identification against the
+    numpy code they replace (the guard's: the expression it was tried as)."""
     from service.tracking.robust.bookkeeping import unconfirmed_torso
+    from service.tracking.robust.reid import empties_confirmed
 
     rng = np.random.default_rng(seed)
     nj = 9
@@ -1136,18 +1138,8 @@ def test_unconfirmed_torso_matches_the_numpy_expression(seed: int) -> None:
         np.testing.assert_array_equal(stale, want_stale)
         assert some is bool(want.any())
 
-
-@pytest.mark.parametrize("seed", range(8))
-def test_empties_confirmed_matches_the_numpy_expression(seed: int) -> None:
-    from service.tracking.robust.reid import empties_confirmed
-
-    rng = np.random.default_rng(seed)
-    nj = 9
-    guarded = rng.random(nj) < 0.5
-    for _ in range(30):
-        tracked = np.where(rng.random(nj) < 0.7, rng.integers(0, 8, nj), -1).astype(np.int64)
-        proposed = np.where(rng.random(nj) < 0.3, -1, tracked).astype(np.int64)
+        proposed = np.where(rng.random(nj) < 0.3, -1, midx).astype(np.int64)
         agree_n = rng.integers(0, 200, nj).astype(np.int64)
-        emptied = guarded & (tracked >= 0) & (proposed < 0)
-        want = bool(np.any(emptied & (agree_n >= 120.0)))
-        assert empties_confirmed(proposed, tracked, agree_n, guarded, 120.0) is want
+        emptied = head_child & (midx >= 0) & (proposed < 0)
+        guard = bool(np.any(emptied & (agree_n >= 120.0)))
+        assert empties_confirmed(proposed, midx, agree_n, head_child, 120.0) is guard
