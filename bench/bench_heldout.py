@@ -6,7 +6,9 @@ of dropouts and ghosts may have helped only them. This bench draws the same cond
 other seeds (10-15 unless ``BENCH_HELDOUT_SEEDS``) on every real capture, so the table shows
 how far the figures of ``bench_robust`` carry over to occlusions and ghosts the tracker was not
 developed on. Seeds held out are used up once a change is found by looking at them: 4-9 until
-session 13, whose fold repair (``robust.folds``) came from a run of seed 5. Same frames,
+session 13, whose fold repair (``robust.folds``) came from a run of seed 5. Session 14 judged
+its changes on 10-15 as well (none was found on them, six were rejected partly on them), so
+the next change should be judged on seeds from 16 on. Same frames,
 scoring and trackers as ``bench_robust`` (its :func:`rows`, so ``BENCH_ROBUST_ONLY`` and
 ``BENCH_ROBUST_RATES`` select rows here too); only the seeds differ.
 """
