@@ -199,8 +199,12 @@ class UdpReceiver:
                         received = max(now - (now_wall - kernel), last)
                     else:  # a wall clock step: the read time is the best we have
                         received_wall, received = now_wall, now
-                    last = received
-                    batch[i] = (data, addr, received_wall, received)
+                elif last > -math.inf:
+                    # no stamp on this one: its read time is later than the arrival of the
+                    # stamped ones queued behind it, so it takes the one before it's instead
+                    received_wall, received = now_wall - (now - last), last
+                last = received
+                batch[i] = (data, addr, received_wall, received)
             self._last_kernel_perf = last
         arrivals.extend(item[3] for item in batch)
         return batch

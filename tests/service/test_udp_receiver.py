@@ -106,6 +106,57 @@ async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
     assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
 
 
+class _SometimesUnstamped(socket.socket):
+    """A socket whose every third datagram comes without its arrival stamp (as the kernel's
+    first ones do while timestamping is being turned on)."""
+
+    drop = False
+    reads = 0
+    dropped = 0
+
+    def recvmsg(self, *args: Any) -> Any:
+        data, anc, flags, addr = super().recvmsg(*args)
+        if self.drop:
+            self.reads += 1
+            if self.reads % 3 == 0 and anc:
+                anc = []
+                self.dropped += 1
+        return data, anc, flags, addr
+
+
+async def test_a_datagram_without_a_stamp_does_not_reorder_arrival_times() -> None:
+    # its read time is later than the arrival of the stamped datagrams queued behind it
+    got: list[tuple[bytes, float]] = []
+    n = 200
+    done = asyncio.Event()
+
+    def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
+        got.append((data, t0))
+        if len(got) == n:
+            done.set()
+
+    plain = make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20)
+    sock = _SometimesUnstamped(plain.family, plain.type, plain.proto, plain.detach())
+    receiver = UdpReceiver(sock, handler)
+    await receiver.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        stamped = await kernel_stamps_live(receiver, tx, got)
+        sock.drop = True
+        for k in range(n):
+            tx.sendto(f"fr {k}\r\n".encode(), receiver.address)
+        time.sleep(0.02)  # noqa: ASYNC251 (all wait in the kernel, read in one wake-up)
+        await asyncio.wait_for(done.wait(), 5)
+    finally:
+        tx.close()
+        await receiver.close()
+    if not stamped:
+        pytest.skip(NO_STAMPS)
+    assert sock.dropped >= n // 4  # the kernel stamped the others
+    assert [d for d, _ in got] == [f"fr {k}\r\n".encode() for k in range(n)]
+    assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
+
+
 async def test_handler_errors_are_logged_and_the_next_datagram_still_arrives() -> None:
     got: list[bytes] = []
     done = asyncio.Event()
