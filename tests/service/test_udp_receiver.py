@@ -107,8 +107,8 @@ async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
 
 
 class _SometimesUnstamped(socket.socket):
-    """A socket whose every third datagram comes without its arrival stamp (as the kernel's
-    first ones do while timestamping is being turned on)."""
+    """A timestamping socket whose every third datagram comes without its stamp (its control
+    message missing, a case the receiver handles)."""
 
     drop = False
     reads = 0
