@@ -205,6 +205,33 @@ def empties_confirmed(
 
 
 @numba.njit(cache=True)
+def untracked_adoptions(
+    tracked: IntArray, free_: IntArray, seen_t: NDArray[np.float64], untracked_before: float,
+    guarded: NDArray[np.bool_],
+) -> IntArray:  # fmt: skip
+    """``tracked`` (J,) where each ``guarded`` joint without a track (``seen_t`` before
+    ``untracked_before``) and without a marker takes the one the state-free labeling ``free_``
+    gives it, if no joint holds that marker yet (in joint order); ``tracked`` itself when none
+    does."""
+    out = tracked
+    copied = False
+    for j in range(1, tracked.shape[0]):
+        x = free_[j]
+        if not guarded[j] or tracked[j] >= 0 or x < 0 or not seen_t[j] < untracked_before:
+            continue
+        used = False
+        for k in range(out.shape[0]):
+            used = used or out[k] == x
+        if used:
+            continue
+        if not copied:
+            out = tracked.copy()
+            copied = True
+        out[j] = x
+    return out
+
+
+@numba.njit(cache=True)
 def replacement_joints(
     tracked: IntArray, free_: IntArray, agree_n: IntArray, confirm: int, ids: IntArray,
     coexist_ids: IntArray, coexist_bits: IntArray,

@@ -74,6 +74,7 @@ from service.tracking.robust.reid import (
     replacement_joints,
     same_labels,
     takes_coexisting,
+    untracked_adoptions,
 )
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
@@ -834,6 +835,15 @@ class RobustTracker:
             held = cand[cand >= 0]
             if np.unique(held).shape[0] == held.shape[0]:
                 midx = cand
+        # A torso joint without a track that tracking leaves unseen takes the marker the
+        # state-free solve gives it, where no joint holds that marker: its three torso pairs and
+        # head distance check it there, while tracking prices it with the whole growth term (its
+        # sigma at its reach), so that it cannot come back as long as the trunk's pairs are
+        # off. CMU 85_02's handspring: a move emptied the left shoulder, whose own marker then
+        # stayed unlabeled for 1.1 s. Limbs do not: a limb joint back from a long occlusion
+        # took ghosts the state-free solve gave it (README, session 15).
+        midx = untracked_adoptions(midx, fidx, subj.motion.seen_t, t - p.lost_after_s,
+                                   self._head_child)  # fmt: skip
         # A marker returning to an occluded joint and its occluded child: whose is it?
         midx = self._bridge(subj, midx, markers, head_pos, pred)
         agree = agreement(midx, fidx)

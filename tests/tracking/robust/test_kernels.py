@@ -1113,6 +1113,30 @@ def test_agreement_and_vanished_match_the_numpy_expressions(seed: int) -> None:
         np.testing.assert_array_equal(vanished(start_ids, present), want)
 
 
+def test_untracked_adoptions_match_a_plain_loop() -> None:
+    """Torso joints without a track take the state-free solve's free markers, in joint order."""
+    from service.tracking.robust.reid import untracked_adoptions
+
+    rng = np.random.default_rng(5)
+    nj = 9
+    adopted = 0
+    for _ in range(300):
+        guarded = rng.random(nj) < 0.5
+        tracked = np.where(rng.random(nj) < 0.5, rng.integers(0, 8, nj), -1).astype(np.int64)
+        free_ = np.where(rng.random(nj) < 0.7, rng.integers(0, 8, nj), -1).astype(np.int64)
+        seen_t = np.where(rng.random(nj) < 0.3, -np.inf, rng.uniform(0.0, 3.0, nj))
+        want = tracked.copy()
+        for j in range(1, nj):
+            x = int(free_[j])
+            untracked = seen_t[j] < 2.0
+            if guarded[j] and tracked[j] < 0 and x >= 0 and untracked and x not in want:
+                want[j] = x
+        got = untracked_adoptions(tracked, free_, seen_t, 2.0, guarded)
+        np.testing.assert_array_equal(got, want)
+        adopted += not np.array_equal(want, tracked)
+    assert adopted > 30  # the draws exercise adoptions
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_torso_kernels_match_the_numpy_expressions(seed: int) -> None:
     """The torso forgetting's selection and the torso guard of re-identification against the

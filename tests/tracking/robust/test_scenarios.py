@@ -480,6 +480,13 @@ _REAL_CASES = {
     # not leave empty a torso joint whose marker was confirmed for ``lost_after_s``.
     "a-confirmed-torso-marker-stays-with-its-joint": (
         "cmu_85_02", "occlusion", 3, 8.0, None, 0.99),
+    # Seed 2 of the same: a move emptied the left shoulder as the trunk squeezed (the state-free
+    # solve had left it out for 8 frames, so the guard above did not hold); its track started
+    # over, tracking priced its own marker, in view, with the whole growth term, and left it
+    # unlabeled for 1.1 s (98.6 %). A torso joint without a track takes the marker the
+    # state-free solve gives it.
+    "an-untracked-torso-joint-takes-the-state-free-solves-marker": (
+        "cmu_85_02", "occlusion", 2, 8.0, None, 0.99),
 }  # fmt: skip
 
 
