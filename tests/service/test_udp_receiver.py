@@ -74,25 +74,27 @@ async def test_a_busy_loop_finds_every_waiting_datagram_in_one_wake_up_in_order(
     assert [t0 for _, t0 in got] == sorted(t0 for _, t0 in got)
 
 
-async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
-    # the kernel stamps on the wall clock; mapping each stamp with its own reading of both
-    # clocks let their jitter reorder datagrams that arrived microseconds apart (a CI failure)
+async def _burst(
+    sock: socket.socket, n: int, *, wall_clock: Any = time.time, before: Any = None
+) -> tuple[list[tuple[bytes, float]], bool]:
+    """``n`` datagrams sent in one burst to a receiver on ``sock``, all waiting in the kernel
+    before it reads: (data, receipt time) in handling order, and whether the kernel stamped
+    arrivals. ``before``: called once stamps are live, just before the burst."""
     got: list[tuple[bytes, float]] = []
-    n = 200
     done = asyncio.Event()
-    jitter = iter([0.0, 3e-4] * (10 * n))
 
     def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
         got.append((data, t0))
         if len(got) == n:
             done.set()
 
-    sock = make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20)
-    receiver = UdpReceiver(sock, handler, wall_clock=lambda: time.time() + next(jitter, 0.0))
+    receiver = UdpReceiver(sock, handler, wall_clock=wall_clock)
     await receiver.start()
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         stamped = await kernel_stamps_live(receiver, tx, got)
+        if before is not None:
+            before()
         for k in range(n):
             tx.sendto(f"fr {k}\r\n".encode(), receiver.address)
         time.sleep(0.02)  # noqa: ASYNC251 (all wait in the kernel, read in one wake-up)
@@ -100,6 +102,16 @@ async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
     finally:
         tx.close()
         await receiver.close()
+    return got, stamped
+
+
+async def test_a_jittering_wall_clock_does_not_reorder_arrival_times() -> None:
+    # the kernel stamps on the wall clock; mapping each stamp with its own reading of both
+    # clocks let their jitter reorder datagrams that arrived microseconds apart (a CI failure)
+    n = 200
+    jitter = iter([0.0, 3e-4] * (10 * n))
+    sock = make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20)
+    got, stamped = await _burst(sock, n, wall_clock=lambda: time.time() + next(jitter, 0.0))
     if not stamped:
         pytest.skip(NO_STAMPS)
     assert [d for d, _ in got] == [f"fr {k}\r\n".encode() for k in range(n)]
@@ -126,30 +138,10 @@ class _SometimesUnstamped(socket.socket):
 
 async def test_a_datagram_without_a_stamp_does_not_reorder_arrival_times() -> None:
     # its read time is later than the arrival of the stamped datagrams queued behind it
-    got: list[tuple[bytes, float]] = []
     n = 200
-    done = asyncio.Event()
-
-    def handler(data: bytes, addr: tuple[str, int], wall: float, t0: float) -> None:
-        got.append((data, t0))
-        if len(got) == n:
-            done.set()
-
     plain = make_udp_socket("127.0.0.1", 0, rcvbuf=1 << 20)
     sock = _SometimesUnstamped(plain.family, plain.type, plain.proto, plain.detach())
-    receiver = UdpReceiver(sock, handler)
-    await receiver.start()
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        stamped = await kernel_stamps_live(receiver, tx, got)
-        sock.drop = True
-        for k in range(n):
-            tx.sendto(f"fr {k}\r\n".encode(), receiver.address)
-        time.sleep(0.02)  # noqa: ASYNC251 (all wait in the kernel, read in one wake-up)
-        await asyncio.wait_for(done.wait(), 5)
-    finally:
-        tx.close()
-        await receiver.close()
+    got, stamped = await _burst(sock, n, before=lambda: setattr(sock, "drop", True))
     if not stamped:
         pytest.skip(NO_STAMPS)
     assert sock.dropped >= n // 4  # the kernel stamped the others
