@@ -201,7 +201,7 @@ class UdpReceiver:
                         received_wall, received = now_wall, now
                 elif last > -math.inf:
                     # no stamp on this one: its read time is later than the arrival of the
-                    # stamped ones queued behind it, so it takes the one before it's instead
+                    # stamped ones queued behind it, so it takes the arrival of the one before
                     received_wall, received = now_wall - (now - last), last
                 last = received
                 batch[i] = (data, addr, received_wall, received)

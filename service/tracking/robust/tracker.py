@@ -836,7 +836,7 @@ class RobustTracker:
             if np.unique(held).shape[0] == held.shape[0]:
                 midx = cand
         # A torso joint without a track that tracking leaves unseen takes the marker the
-        # state-free solve gives it, where no joint holds that marker: its three torso pairs and
+        # state-free solve gives it, where no joint holds that marker: its torso pairs and its
         # head distance check it there, while tracking prices it with the whole growth term (its
         # sigma at its reach), so that it cannot come back as long as the trunk's pairs are
         # off. CMU 85_02's handspring: a move emptied the left shoulder, whose own marker then
