@@ -9,10 +9,11 @@ wrist makes. The skeleton names such joints (``max_bend``, degrees between the b
 joint and the bone out of it; the wrist's range is about 80 degrees of flexion, markers off the
 joint centres add some, and the six captures in ``../shared/data`` never pass 105 degrees). A
 fold that lasts ``commit_frames`` frames with the same two markers, where the swapped pair does
-not fold, the marker at the child is the newer of the two, and the swapped bone into the joint
-is nearer the length expected for it (the caller's: the reference, not the learned length the
-shift taught), is undone by swapping the two markers; the caller forgets the lengths the
-shift taught.
+not fold, the marker at the child is not the older of the two, and the swapped bone into the
+joint is nearer the length expected for it (the caller's: the reference, not the learned length
+the shift taught), is undone by swapping the two markers; the caller forgets the lengths the
+shift taught. Two markers that came into view in the same frame (an arm back from a long gap,
+wrist and hand at once) may be swapped: nothing but the fold tells them apart.
 """
 
 from __future__ import annotations
@@ -45,6 +46,22 @@ def fold_pairs(
         np.array(children, np.int64),
         np.array(cos_lim, np.float64),
     )
+
+
+def anchor_parents(midx: IntArray, fidx: IntArray, parents: IntArray, joints: IntArray) -> IntArray:
+    """``midx`` (J,) with the unseen parent of each limited joint in ``joints`` given the
+    state-free labeling's marker ``fidx`` (J,), where no joint of ``midx`` holds it: the
+    labeling the bends are measured on (``midx`` itself when nothing changes)."""
+    out = midx
+    for w in joints.tolist():
+        e = int(parents[w])
+        m = int(fidx[e])
+        if midx[e] >= 0 or m < 0 or bool(np.any(midx == m)):
+            continue
+        if out is midx:
+            out = midx.copy()
+        out[e] = m
+    return out
 
 
 @numba.njit(cache=True)
@@ -92,7 +109,7 @@ def folded_swaps(
             ok = (
                 _cos(markers[a], markers[b], markers[d]) < cos_lim[k]
                 and _cos(markers[a], markers[d], markers[b]) >= cos_lim[k]
-                and born[d] > born[b]
+                and born[d] >= born[b]
             )
         if ok:
             now = np.linalg.norm(markers[b] - markers[a])

@@ -64,7 +64,7 @@ from service.tracking.robust.flexion import (
     limb_root_bones,
     trunk_frame,
 )
-from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.robust.folds import anchor_parents, fold_pairs, folded_swaps
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
@@ -891,7 +891,7 @@ class RobustTracker:
             self._fresh_tracks(subj, changed)
             reinit = 1
         if self._fold_joint.shape[0]:
-            midx, unfolded = self._unfold(subj, midx, markers, ids)
+            midx, unfolded = self._unfold(subj, midx, markers, ids, fidx)
             reinit = max(reinit, unfolded)
         if subj.coasting:
             carried = self._head_from_trunk(subj, midx, markers, t)
@@ -946,12 +946,20 @@ class RobustTracker:
         return res, reinit
 
     def _unfold(
-        self, subj: _Subject, midx: IntArray, markers: FloatArray, ids: IntArray
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, ids: IntArray, fidx: IntArray
     ) -> tuple[IntArray, int]:
         """A limb folded back past a joint's ``max_bend`` for ``commit_frames`` frames: its two
-        markers swapped (:mod:`folds`), the lengths and tracks the swap taught forgotten."""
+        markers swapped (:mod:`folds`), the lengths and tracks the swap taught forgotten.
+
+        The bend is measured from the joint's parent; where tracking leaves the parent unseen,
+        from the marker the state-free solve gives it (if no joint holds that one). A swapped
+        pair keeps its parent out: CMU 85_12, the arm back from its 2 s gap with wrist and hand
+        markers swapped, the elbow's marker came back beside a "wrist" a hand's length too
+        far, and the three stayed wrong for 2.7 s.
+        """
         tp = self.topo
-        swap = folded_swaps(midx, markers, ids, self._born_now, tp.parents, self._fold_joint,
+        anchored = anchor_parents(midx, fidx, tp.parents, self._fold_joint)
+        swap = folded_swaps(anchored, markers, ids, self._born_now, tp.parents, self._fold_joint,
                             self._fold_child, self._fold_cos, self._fold_expected,
                             subj.fold_count, subj.fold_ids, self.params.commit_frames)  # fmt: skip
         if not swap.shape[0]:

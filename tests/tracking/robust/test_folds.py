@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.robust.folds import anchor_parents, fold_pairs, folded_swaps
 from service.tracking.skeleton import load_skeleton
 
 # head, elbow, wrist, hand: one arm hanging off the head, the wrist limited to 120 degrees
@@ -92,6 +92,15 @@ def test_no_swap_when_the_childs_marker_is_the_older_one() -> None:
         assert run.step([-1, 0, 2, 1], arm, [0.0, 0.0, 1.0]) == []
 
 
+def test_markers_back_in_the_same_frame_are_swapped_back() -> None:
+    # an arm back from a long gap: wrist and hand markers came into view together, swapped
+    run, arm = _Run(), _arm(50.0)
+    shifted = [-1, 0, 2, 1]
+    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == []
+    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == []
+    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == [0]
+
+
 def test_no_swap_when_the_swapped_bone_fits_the_expected_length_worse() -> None:
     # expected forearm as long as elbow -> hand marker: the present labeling fits it better
     run, arm = _Run(expected=float(np.linalg.norm(_arm(50.0)[2]))), _arm(50.0)
@@ -103,3 +112,24 @@ def test_no_swap_when_a_joint_is_unseen() -> None:
     run, arm = _Run(), _arm(50.0)
     for _ in range(5):
         assert run.step([-1, -1, 2, 1], arm, [0.0, 1.0, 0.0]) == []
+
+
+def test_an_unseen_parent_is_anchored_on_the_state_free_marker() -> None:
+    joints = np.array([2], np.int64)  # the wrist; its parent is the elbow (1)
+    midx = np.array([-1, -1, 2, 1], np.int64)
+    out = anchor_parents(midx, np.array([-1, 0, 1, 2], np.int64), PARENTS, joints)
+    assert out.tolist() == [-1, 0, 2, 1]
+    assert midx.tolist() == [-1, -1, 2, 1]  # the tracked labeling itself is left as it was
+
+
+def test_no_anchor_on_a_marker_a_joint_holds_or_for_a_seen_parent() -> None:
+    joints = np.array([2], np.int64)
+    free_ = np.array([-1, 0, 1, 2], np.int64)
+    # the state-free elbow is the marker the tracked hand holds
+    held = np.array([-1, -1, 2, 1], np.int64)
+    out = anchor_parents(held, np.array([-1, 1, 2, 0], np.int64), PARENTS, joints)
+    assert out.tolist() == held.tolist()
+    seen = np.array([-1, 3, 2, 1], np.int64)
+    assert anchor_parents(seen, free_, PARENTS, joints).tolist() == seen.tolist()
+    none = np.full(4, -1, np.int64)
+    assert anchor_parents(held, none, PARENTS, joints).tolist() == held.tolist()

@@ -487,6 +487,13 @@ _REAL_CASES = {
     # state-free solve gives it.
     "an-untracked-torso-joint-takes-the-state-free-solves-marker": (
         "cmu_85_02", "occlusion", 2, 8.0, None, 0.99),
+    # CMU 85_12 seed 23: the left arm came back from its 2 s gap with the wrist and hand
+    # markers in the same frame, swapped; the elbow's marker, back 0.26 s later, was a hand's
+    # length too far from the "wrist" and stayed unlabeled, and with the elbow unseen no fold
+    # could be measured: 2.7 s wrong (91.8 %). The bend is measured from the state-free solve's
+    # elbow, and markers back in the same frame may be swapped.
+    "a-swapped-wrist-and-hand-back-together-unfold-from-the-state-free-elbow": (
+        "cmu_85_12", "occlusion", 23, 8.0, None, 0.99),
 }  # fmt: skip
 
 
