@@ -31,6 +31,37 @@ def relabelings(tracked: IntArray, free_: IntArray) -> list[IntArray]:
     return [hybs[g] for g in range(count)]
 
 
+def with_swap_parent(
+    hyb: IntArray, tracked: IntArray, free_: IntArray, parents: IntArray
+) -> IntArray:
+    """A correction that swaps the markers of a joint and its child, and nothing else, while
+    tracking leaves the joint's parent unseen: with that parent given the state-free solve's
+    marker (where no joint holds it). Without the parent the swap costs the same either way
+    (the bone between the two is as long both ways), so only the parent's bone can tell; the
+    parent's marker, left out by tracking because the swapped joint broke its bone, is what
+    the swap would let it take. Any other correction is returned as it is.
+    """
+    moved = np.flatnonzero(hyb != tracked)
+    if moved.shape[0] != 2:
+        return hyb
+    a, b = int(moved[0]), int(moved[1])
+    if parents[b] == a:
+        j = a
+    elif parents[a] == b:
+        j = b
+    else:
+        return hyb
+    q = int(parents[j])
+    if q <= 0 or hyb[q] >= 0:
+        return hyb
+    m = int(free_[q])
+    if m < 0 or bool(np.any(hyb == m)):
+        return hyb
+    out = hyb.copy()
+    out[q] = m
+    return out
+
+
 @numba.njit(cache=True)
 def _last_joint(labels: IntArray, m: int) -> int:
     """The last joint (not the head) of ``labels`` holding marker ``m``, else -1."""

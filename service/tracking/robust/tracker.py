@@ -75,6 +75,7 @@ from service.tracking.robust.reid import (
     same_labels,
     takes_coexisting,
     untracked_adoptions,
+    with_swap_parent,
 )
 from service.tracking.robust.solver import (
     MAX_BRANCH_DEPTH,
@@ -852,9 +853,15 @@ class RobustTracker:
         counts: dict[tuple[int, ...], int] = {}
         proposals: list[tuple[IntArray, tuple[int, ...]]] = []
         if not same_labels(midx, fidx):  # one labeling proposes no correction of itself
+            # A swap of a joint and its child is judged with the joint's parent where tracking
+            # leaves that one unseen (:func:`reid.with_swap_parent`): CMU 85_12, the right
+            # wrist and hand swapped after a dropout kept the elbow's marker out for 2.2 s.
             proposals = [
                 (hyb, tuple(np.flatnonzero(hyb != midx).tolist()))
-                for hyb in relabelings(midx, fidx)
+                for hyb in (
+                    with_swap_parent(h, midx, fidx, self.topo.parents)
+                    for h in relabelings(midx, fidx)
+                )
                 if not (p.reid_same_joints and not np.array_equal(hyb >= 0, midx >= 0))
             ]
             proposals += self._replacements(subj, midx, fidx, ids)

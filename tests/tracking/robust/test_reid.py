@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.tracking.robust.reid import relabelings, replacement_joints, same_labels
+from service.tracking.robust.reid import (
+    relabelings,
+    replacement_joints,
+    same_labels,
+    with_swap_parent,
+)
 
 
 def _a(*xs: int) -> np.ndarray:
@@ -26,6 +31,35 @@ def test_a_joint_left_empty_takes_the_free_solve_marker_tracking_leaves_unlabele
 def test_a_shift_leaves_the_joint_empty_when_the_free_solve_has_nothing_for_it() -> None:
     (hyb,) = relabelings(_a(-1, 7, -1), _a(-1, -1, 7))
     np.testing.assert_array_equal(hyb, [-1, -1, 7])
+
+
+# head, shoulder, elbow, wrist, hand: one arm
+ARM = _a(-1, 0, 1, 2, 3)
+
+
+def test_a_joint_child_swap_takes_the_parent_the_state_free_solve_gives() -> None:
+    # tracking: elbow unseen, wrist on the hand's marker (5), hand on the wrist's (4); the
+    # state-free solve: elbow 9 (unlabeled by tracking), wrist 4, hand 5
+    tracked, free_ = _a(-1, 2, -1, 5, 4), _a(-1, 2, 9, 4, 5)
+    (hyb,) = relabelings(tracked, free_)
+    np.testing.assert_array_equal(hyb, [-1, 2, -1, 4, 5])  # the swap alone adds no marker
+    np.testing.assert_array_equal(with_swap_parent(hyb, tracked, free_, ARM), [-1, 2, 9, 4, 5])
+
+
+def test_the_parent_is_added_only_to_a_joint_child_swap() -> None:
+    free_ = _a(-1, 2, 9, 4, 5)
+    # the parent seen by tracking: nothing to add
+    seen = _a(-1, 2, 7, 5, 4)
+    np.testing.assert_array_equal(with_swap_parent(_a(-1, 2, 7, 4, 5), seen, free_, ARM),
+                                  [-1, 2, 7, 4, 5])  # fmt: skip
+    # a swap of two joints that are not parent and child (shoulder and wrist)
+    tracked = _a(-1, 4, -1, 2, -1)
+    np.testing.assert_array_equal(with_swap_parent(_a(-1, 2, -1, 4, -1), tracked, free_, ARM),
+                                  [-1, 2, -1, 4, -1])  # fmt: skip
+    # the state-free parent marker already held by a joint
+    tracked = _a(-1, 9, -1, 5, 4)
+    np.testing.assert_array_equal(with_swap_parent(_a(-1, 9, -1, 4, 5), tracked, free_, ARM),
+                                  [-1, 9, -1, 4, 5])  # fmt: skip
 
 
 def test_no_move_no_proposal() -> None:

@@ -494,6 +494,12 @@ _REAL_CASES = {
     # elbow, and markers back in the same frame may be swapped.
     "a-swapped-wrist-and-hand-back-together-unfold-from-the-state-free-elbow": (
         "cmu_85_12", "occlusion", 23, 8.0, None, 0.99),
+    # CMU 85_12 seed 28 with ghosts: the right wrist and hand swapped after a dropout, which kept
+    # the elbow's returning marker out (a "wrist" a hand's length too far); the state-free
+    # solve labeled all three right, but the swap alone costs the same both ways: 2.2 s wrong
+    # (94.7 %). A joint-child swap is judged with the parent the state-free solve gives.
+    "a-swapped-wrist-and-hand-are-judged-with-the-state-free-elbow": (
+        "cmu_85_12", "both", 28, 8.0, None, 0.985),
 }  # fmt: skip
 
 
