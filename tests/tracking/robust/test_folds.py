@@ -64,13 +64,15 @@ def test_a_limb_within_its_range_is_left_alone(bend: float) -> None:
         assert run.step([-1, 0, 1, 2], arm, [0.0, 0.0, 1.0]) == []
 
 
-def test_a_shifted_hand_marker_is_swapped_back_after_three_folded_frames() -> None:
+# wrist joint on the hand's marker (2), hand joint on the wrist's (1): the wrist's came back
+# later (a shift), or both came into view in the same frame (an arm back from a long gap)
+@pytest.mark.parametrize("born", [[0.0, 1.0, 0.0], [0.0, 1.0, 1.0]], ids=["later", "together"])
+def test_a_shifted_hand_marker_is_swapped_back_after_three_folded_frames(born: list[float]) -> None:
     run, arm = _Run(), _arm(50.0)
-    # wrist joint on the hand's marker (2), hand joint on the wrist's (1), which came back later
     shifted = [-1, 0, 2, 1]
-    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == []
-    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == []
-    assert run.step(shifted, arm, [0.0, 1.0, 0.0]) == [0]
+    assert run.step(shifted, arm, born) == []
+    assert run.step(shifted, arm, born) == []
+    assert run.step(shifted, arm, born) == [0]
     assert run.count.tolist() == [0]  # and counting starts over
 
 
@@ -90,15 +92,6 @@ def test_no_swap_when_the_childs_marker_is_the_older_one() -> None:
     run, arm = _Run(), _arm(50.0)
     for _ in range(5):
         assert run.step([-1, 0, 2, 1], arm, [0.0, 0.0, 1.0]) == []
-
-
-def test_markers_back_in_the_same_frame_are_swapped_back() -> None:
-    # an arm back from a long gap: wrist and hand markers came into view together, swapped
-    run, arm = _Run(), _arm(50.0)
-    shifted = [-1, 0, 2, 1]
-    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == []
-    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == []
-    assert run.step(shifted, arm, [0.0, 1.0, 1.0]) == [0]
 
 
 def test_no_swap_when_the_swapped_bone_fits_the_expected_length_worse() -> None:
