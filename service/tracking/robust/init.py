@@ -300,6 +300,44 @@ def same_labeling(
     return bool(np.all(d <= tol))
 
 
+def carried_labeling(prev_pos: FloatArray, markers: FloatArray, tol: float) -> IntArray:
+    """Last frame's labeling carried onto this frame's markers: each joint (J,) takes the marker
+    nearest its position ``prev_pos`` (J, 3; NaN: unseen) within ``tol`` mm, where that joint is
+    also the one nearest the marker (-1: none; the head row is -1)."""
+    nj = prev_pos.shape[0]
+    out = np.full(nj, -1, np.int64)
+    seen = np.flatnonzero(np.all(np.isfinite(prev_pos[1:]), axis=1)) + 1
+    ok = np.all(np.isfinite(markers), axis=1)
+    if not seen.shape[0] or not np.any(ok):
+        return out
+    d = np.linalg.norm(markers[:, None, :] - prev_pos[None, seen, :], axis=2)
+    d[~ok] = np.inf
+    nearest_joint = np.argmin(d, axis=1)
+    for c, k in enumerate(seen.tolist()):
+        m = int(np.argmin(d[:, c]))
+        if d[m, c] <= tol and int(nearest_joint[m]) == c:
+            out[k] = m
+    return out
+
+
+def marker_changed_joints(
+    midx: IntArray, markers: FloatArray, prev_pos: FloatArray, tol: float
+) -> bool:
+    """Some joint of ``midx`` (J,) holds a marker that sits, within ``tol`` mm, nearest another
+    joint's last position (``prev_pos`` (J, 3), NaN: unseen): a marker changed joints."""
+    seen = np.flatnonzero(np.all(np.isfinite(prev_pos[1:]), axis=1)) + 1
+    if not seen.shape[0]:
+        return False
+    for j in range(1, midx.shape[0]):
+        if midx[j] < 0:
+            continue
+        d = np.linalg.norm(prev_pos[seen] - markers[midx[j]], axis=1)
+        c = int(np.argmin(d))
+        if int(seen[c]) != j and d[c] <= tol:
+            return True
+    return False
+
+
 def prune_implausible(
     midx: IntArray,
     markers: FloatArray,

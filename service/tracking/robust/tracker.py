@@ -1111,6 +1111,8 @@ class RobustTracker:
         nj = self.topo.n_joints
         midx = free.prune_implausible(midx, markers, head_pos, self.topo, self._bone_ref, p)
         midx = self._ends_by_twins(midx, markers, head_pos)
+        if subj.stable >= p.commit_frames - 1:  # this frame may commit
+            midx = self._carried_start(subj, midx, markers, dt)
         seen = midx >= 0
         seen[0] = True
         pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
@@ -1166,6 +1168,32 @@ class RobustTracker:
             status=status.astype(np.int64),
             joint_confidence=conf.astype(np.float64),
         )
+
+    def _carried_start(
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, dt: float
+    ) -> IntArray:
+        """The start labeling to commit: last frame's, carried onto this frame's markers, where
+        last frame saw every joint and this frame's labeling does not and moves a marker to
+        another joint (if the carried one sees as many joints).
+
+        A joint hidden in the frame a start commits leaves the limb's other markers to a shift:
+        CMU 85_12, every joint right in the first two frames, the right ankle hidden in the
+        third, whose labeling gave the foot's marker to the ankle, and the two stayed swapped
+        for 6 s (87.0 %). Last frame's complete labeling says which marker is the foot's;
+        where it was not complete (PiG's walk, the head body's first frames) the two frames'
+        labelings are no better than each other, and the present one stands.
+        """
+        prev, prev_pos = subj.tentative, subj.tentative_pos
+        if prev is None or prev_pos is None or np.any(prev[1:] < 0) or np.all(midx[1:] >= 0):
+            return midx
+        p = self.params
+        tol = p.gate_extra(dt) + p.gate_sigmas * p.noise_mm
+        if not free.marker_changed_joints(midx, markers, prev_pos, tol):
+            return midx
+        carried = free.carried_labeling(prev_pos, markers, tol)
+        if np.count_nonzero(carried[1:] >= 0) < np.count_nonzero(midx[1:] >= 0):
+            return midx
+        return carried
 
     def _start_rivals(self, prob: Problem, midx: IntArray) -> dict[int, int]:
         """Marker index -> bitmask of the joints it was a rival for in the start labeling

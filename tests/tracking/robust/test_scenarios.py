@@ -500,6 +500,12 @@ _REAL_CASES = {
     # (94.7 %). A joint-child swap is judged with the parent the state-free solve gives.
     "a-swapped-wrist-and-hand-are-judged-with-the-state-free-elbow": (
         "cmu_85_12", "both", 28, 8.0, None, 0.985),
+    # CMU 85_12 seed 25 at 60 Hz: every joint right in the first two frames, the right ankle
+    # hidden in the third, whose start labeling gave the foot's marker to the ankle and
+    # committed; the two stayed swapped for 6 s (87.0 %). A start committing on a frame that
+    # lost a joint and moved a marker takes last frame's complete labeling.
+    "a-start-committing-as-a-joint-hides-keeps-last-frames-labeling": (
+        "cmu_85_12", "occlusion", 25, 8.0, 60.0, 0.99),
 }  # fmt: skip
 
 
