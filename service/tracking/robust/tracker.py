@@ -324,14 +324,15 @@ class RobustTracker:
         results: list[SubjectResult] = []
         reinit = self._restarts - restarts_before
         for s, (subj, pos, rot, pred, sig) in enumerate(active):
+            # Markers another subject holds are not this one's (alone: none are).
+            available = valid if len(active) == 1 else available_to(valid, owned, s)
             if subj.committed:
-                # Markers another subject holds are not this one's (alone: none are).
-                available = valid if len(active) == 1 else available_to(valid, owned, s)
                 res, n = self._finish_tracking(subj, labels[s], markers, ids, available, pos,
                                                rot, pred, sig, t, problems[s].axis)  # fmt: skip
                 reinit += n
             else:
-                res = self._finish_free(subj, labels[s], markers, ids, pos, rot, t, dt, problems[s])
+                res = self._finish_free(subj, labels[s], markers, ids, available, pos, rot, t,
+                                        dt, problems[s])  # fmt: skip
             results.append(res)
         present |= {b for b, _, _ in coasting}
         for body_id, subj in list(self._subjects.items()):
@@ -1101,6 +1102,7 @@ class RobustTracker:
         midx: IntArray,
         markers: FloatArray,
         ids: IntArray,
+        available: BoolArray,
         head_pos: FloatArray,
         head_rot: FloatArray,
         t: float,
@@ -1112,7 +1114,7 @@ class RobustTracker:
         midx = free.prune_implausible(midx, markers, head_pos, self.topo, self._bone_ref, p)
         midx = self._ends_by_twins(midx, markers, head_pos)
         if subj.stable >= p.commit_frames - 1:  # this frame may commit
-            midx = self._carried_start(subj, midx, markers, dt)
+            midx = self._carried_start(subj, midx, markers, available, dt)
         seen = midx >= 0
         seen[0] = True
         pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
@@ -1170,11 +1172,12 @@ class RobustTracker:
         )
 
     def _carried_start(
-        self, subj: _Subject, midx: IntArray, markers: FloatArray, dt: float
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, available: BoolArray, dt: float
     ) -> IntArray:
-        """The start labeling to commit: last frame's, carried onto this frame's markers, where
-        last frame saw every joint and this frame's labeling does not and moves a marker to
-        another joint (if the carried one sees as many joints).
+        """The start labeling to commit: last frame's, carried onto this frame's markers (those
+        ``available``: no other subject's), where last frame saw every joint and this frame's
+        labeling does not and moves a marker to another joint (if the carried one sees as many
+        joints).
 
         A joint hidden in the frame a start commits leaves the limb's other markers to a shift:
         CMU 85_12, every joint right in the first two frames, the right ankle hidden in the
@@ -1190,7 +1193,8 @@ class RobustTracker:
         tol = p.gate_extra(dt) + p.gate_sigmas * p.noise_mm
         if not free.marker_changed_joints(midx, markers, prev_pos, tol):
             return midx
-        carried = free.carried_labeling(prev_pos, markers, tol)
+        mine = np.where(available[:, None], markers, np.nan)  # not another subject's
+        carried = free.carried_labeling(prev_pos, mine, tol)
         if np.count_nonzero(carried[1:] >= 0) < np.count_nonzero(midx[1:] >= 0):
             return midx
         return carried
