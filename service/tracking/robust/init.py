@@ -287,10 +287,13 @@ def same_labeling(
     tol: float,
     min_fraction: float,
 ) -> bool:
-    """Two state-free labelings agree: every joint both see moved < tol mm, and no marker
-    changed joints (a marker of one frame is not within tol of another joint of the next).
+    """Two state-free labelings agree: every joint both see moved < tol mm.
 
-    Joints seen in only one of the two frames (a dropout) do not break the agreement.
+    Joints seen in only one of the two frames (a dropout) do not break the agreement. Nor does
+    a marker that moved to another joint while its own joint was hidden (tol is a frame's top
+    speed, longer than a foot at 60 Hz): checking that here delayed PiG's walk starts by a
+    frame onto worse labelings (README, session 16); :meth:`RobustTracker._carried_start`
+    handles it where the frame before saw every joint.
     """
     both = (cur >= 0) & (prev >= 0)
     both[0] = False
