@@ -291,9 +291,9 @@ def same_labeling(
 
     Joints seen in only one of the two frames (a dropout) do not break the agreement. Nor does
     a marker that moved to another joint while its own joint was hidden (tol is a frame's top
-    speed, longer than a foot at 60 Hz): checking that here delayed PiG's walk starts by a
-    frame onto worse labelings (README, session 16); :meth:`RobustTracker._carried_start`
-    handles it where the frame before saw every joint.
+    speed, longer than a foot at 60 Hz): checking that here cost a PiG walk start 11 points
+    (README, session 16); :meth:`RobustTracker._carried_start` handles it where the frame
+    before saw every joint.
     """
     both = (cur >= 0) & (prev >= 0)
     both[0] = False
