@@ -48,22 +48,6 @@ def fold_pairs(
     )
 
 
-def anchor_parents(midx: IntArray, fidx: IntArray, parents: IntArray, joints: IntArray) -> IntArray:
-    """``midx`` (J,) with the unseen parent of each limited joint in ``joints`` given the
-    state-free labeling's marker ``fidx`` (J,), where no joint of ``midx`` holds it: the
-    labeling the bends are measured on (``midx`` itself when nothing changes)."""
-    out = midx
-    for w in joints.tolist():
-        e = int(parents[w])
-        m = int(fidx[e])
-        if midx[e] >= 0 or m < 0 or bool(np.any(midx == m)):
-            continue
-        if out is midx:
-            out = midx.copy()
-        out[e] = m
-    return out
-
-
 @numba.njit(cache=True)
 def _cos(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
     """Cosine of the angle between the bones a -> b and b -> c."""

@@ -307,14 +307,10 @@ def carried_labeling(prev_pos: FloatArray, markers: FloatArray, tol: float) -> I
     """Last frame's labeling carried onto this frame's markers: each joint (J,) takes the marker
     nearest its position ``prev_pos`` (J, 3; NaN: unseen) within ``tol`` mm, where that joint is
     also the one nearest the marker (-1: none; the head row is -1)."""
-    nj = prev_pos.shape[0]
-    out = np.full(nj, -1, np.int64)
-    seen = np.flatnonzero(np.all(np.isfinite(prev_pos[1:]), axis=1)) + 1
-    ok = np.all(np.isfinite(markers), axis=1)
-    if not seen.shape[0] or not np.any(ok):
+    out = np.full(prev_pos.shape[0], -1, np.int64)
+    seen, d = _to_last_places(prev_pos, markers)
+    if not seen.shape[0] or not markers.shape[0]:
         return out
-    d = np.linalg.norm(markers[:, None, :] - prev_pos[None, seen, :], axis=2)
-    d[~ok] = np.inf
     nearest_joint = np.argmin(d, axis=1)
     for c, k in enumerate(seen.tolist()):
         m = int(np.argmin(d[:, c]))
@@ -328,17 +324,25 @@ def marker_changed_joints(
 ) -> bool:
     """Some joint of ``midx`` (J,) holds a marker that sits, within ``tol`` mm, nearest another
     joint's last position (``prev_pos`` (J, 3), NaN: unseen): a marker changed joints."""
-    seen = np.flatnonzero(np.all(np.isfinite(prev_pos[1:]), axis=1)) + 1
+    seen, d = _to_last_places(prev_pos, markers)
     if not seen.shape[0]:
         return False
     for j in range(1, midx.shape[0]):
         if midx[j] < 0:
             continue
-        d = np.linalg.norm(prev_pos[seen] - markers[midx[j]], axis=1)
-        c = int(np.argmin(d))
-        if int(seen[c]) != j and d[c] <= tol:
+        c = int(np.argmin(d[midx[j]]))
+        if int(seen[c]) != j and d[midx[j], c] <= tol:
             return True
     return False
+
+
+def _to_last_places(prev_pos: FloatArray, markers: FloatArray) -> tuple[IntArray, FloatArray]:
+    """The joints seen last frame (not the head) and each marker's distance (n, S) mm to their
+    last positions (inf for a marker that is not valid)."""
+    seen = np.flatnonzero(np.all(np.isfinite(prev_pos[1:]), axis=1)) + 1
+    d = np.linalg.norm(markers[:, None, :] - prev_pos[None, seen, :], axis=2)
+    d[~np.all(np.isfinite(markers), axis=1)] = np.inf
+    return seen, d
 
 
 def prune_implausible(

@@ -52,13 +52,11 @@ def with_swap_parent(
     else:
         return hyb
     q = int(parents[j])
-    if q <= 0 or hyb[q] >= 0:
+    if q <= 0:
         return hyb
-    m = int(free_[q])
-    if m < 0 or bool(np.any(hyb == m)):
-        return hyb
-    out = hyb.copy()
-    out[q] = m
+    only = np.zeros(hyb.shape[0], np.bool_)
+    only[q] = True
+    out: IntArray = free_adoptions(hyb, free_, only)
     return out
 
 
@@ -244,11 +242,22 @@ def untracked_adoptions(
     ``untracked_before``) and without a marker takes the one the state-free labeling ``free_``
     gives it, if no joint holds that marker yet (in joint order); ``tracked`` itself when none
     does."""
+    joints = np.zeros(tracked.shape[0], np.bool_)
+    for j in range(tracked.shape[0]):
+        joints[j] = guarded[j] and seen_t[j] < untracked_before
+    return free_adoptions(tracked, free_, joints)
+
+
+@numba.njit(cache=True)
+def free_adoptions(tracked: IntArray, free_: IntArray, joints: NDArray[np.bool_]) -> IntArray:
+    """``tracked`` (J,) where each of ``joints`` (J,) without a marker takes the one the
+    state-free labeling ``free_`` gives it, if no joint holds that marker yet (in joint order,
+    the head excluded); ``tracked`` itself when none does."""
     out = tracked
     copied = False
     for j in range(1, tracked.shape[0]):
         x = free_[j]
-        if not guarded[j] or tracked[j] >= 0 or x < 0 or not seen_t[j] < untracked_before:
+        if not joints[j] or tracked[j] >= 0 or x < 0:
             continue
         used = False
         for k in range(out.shape[0]):

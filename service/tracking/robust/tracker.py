@@ -64,12 +64,13 @@ from service.tracking.robust.flexion import (
     limb_root_bones,
     trunk_frame,
 )
-from service.tracking.robust.folds import anchor_parents, fold_pairs, folded_swaps
+from service.tracking.robust.folds import fold_pairs, folded_swaps
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
     any_returning,
     empties_confirmed,
+    free_adoptions,
     relabelings,
     replacement_joints,
     same_labels,
@@ -231,6 +232,8 @@ class RobustTracker:
         # the learned length (the shift taught it; on PiG's walk both arms were shifted, so
         # not the twin's either).
         self._fold_expected = self._bone_ref[self._fold_joint]
+        self._fold_parent = np.zeros(self.topo.n_joints, np.bool_)  # where bends are measured from
+        self._fold_parent[par[self._fold_joint]] = True
         self._head_child = par == 0
         self.reset()
 
@@ -966,7 +969,7 @@ class RobustTracker:
         far, and the three stayed wrong for 2.7 s.
         """
         tp = self.topo
-        anchored = anchor_parents(midx, fidx, tp.parents, self._fold_joint)
+        anchored = free_adoptions(midx, fidx, self._fold_parent)
         swap = folded_swaps(anchored, markers, ids, self._born_now, tp.parents, self._fold_joint,
                             self._fold_child, self._fold_cos, self._fold_expected,
                             subj.fold_count, subj.fold_ids, self.params.commit_frames)  # fmt: skip

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from service.tracking.robust.folds import anchor_parents, fold_pairs, folded_swaps
+from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.robust.reid import free_adoptions
 from service.tracking.skeleton import load_skeleton
 
 # head, elbow, wrist, hand: one arm hanging off the head, the wrist limited to 120 degrees
@@ -107,22 +108,29 @@ def test_no_swap_when_a_joint_is_unseen() -> None:
         assert run.step([-1, -1, 2, 1], arm, [0.0, 1.0, 0.0]) == []
 
 
+# the tracker measures bends from the limited joints' parents: here the wrist's, the elbow (1),
+# which takes the state-free solve's marker where tracking leaves it unseen
+FOLD_PARENT = np.array([False, True, False, False])
+
+
+def anchor_parents(midx: np.ndarray, fidx: np.ndarray) -> np.ndarray:
+    return np.asarray(free_adoptions(midx, fidx, FOLD_PARENT))
+
+
 def test_an_unseen_parent_is_anchored_on_the_state_free_marker() -> None:
-    joints = np.array([2], np.int64)  # the wrist; its parent is the elbow (1)
     midx = np.array([-1, -1, 2, 1], np.int64)
-    out = anchor_parents(midx, np.array([-1, 0, 1, 2], np.int64), PARENTS, joints)
+    out = anchor_parents(midx, np.array([-1, 0, 1, 2], np.int64))
     assert out.tolist() == [-1, 0, 2, 1]
     assert midx.tolist() == [-1, -1, 2, 1]  # the tracked labeling itself is left as it was
 
 
 def test_no_anchor_on_a_marker_a_joint_holds_or_for_a_seen_parent() -> None:
-    joints = np.array([2], np.int64)
     free_ = np.array([-1, 0, 1, 2], np.int64)
     # the state-free elbow is the marker the tracked hand holds
     held = np.array([-1, -1, 2, 1], np.int64)
-    out = anchor_parents(held, np.array([-1, 1, 2, 0], np.int64), PARENTS, joints)
+    out = anchor_parents(held, np.array([-1, 1, 2, 0], np.int64))
     assert out.tolist() == held.tolist()
     seen = np.array([-1, 3, 2, 1], np.int64)
-    assert anchor_parents(seen, free_, PARENTS, joints).tolist() == seen.tolist()
+    assert anchor_parents(seen, free_).tolist() == seen.tolist()
     none = np.full(4, -1, np.int64)
-    assert anchor_parents(held, none, PARENTS, joints).tolist() == held.tolist()
+    assert anchor_parents(held, none).tolist() == held.tolist()
