@@ -249,6 +249,43 @@ def untracked_adoptions(
 
 
 @numba.njit(cache=True)
+def confirmed_ids_kept(
+    tracked: IntArray, ids: IntArray, available: NDArray[np.bool_], lost_id: IntArray,
+    agree_n: IntArray, min_agree: float, cidx: IntArray, unary: NDArray[np.float64],
+) -> IntArray:  # fmt: skip
+    """``tracked`` (J,) where each joint (not the head) left without a marker keeps the one that
+    continues the DTrack id it last held (``lost_id``), if the state-free solve confirmed that id
+    for at least ``min_agree`` frames (``agree_n``), the marker is ``available``, this frame's
+    tracking problem offers it to the joint (a usable candidate in ``cidx`` / ``unary``, J x K1)
+    and no joint holds it yet (in joint order); ``tracked`` itself when none is kept."""
+    out = tracked
+    copied = False
+    for j in range(1, tracked.shape[0]):
+        if tracked[j] >= 0 or lost_id[j] < 0 or agree_n[j] < min_agree:
+            continue
+        x = -1
+        for i in range(ids.shape[0]):
+            if ids[i] == lost_id[j] and available[i]:
+                x = i
+                break
+        if x < 0:
+            continue
+        offered = False
+        for a in range(1, cidx.shape[1]):
+            offered = offered or (cidx[j, a] == x and np.isfinite(unary[j, a]))
+        used = False
+        for k in range(out.shape[0]):
+            used = used or out[k] == x
+        if not offered or used:
+            continue
+        if not copied:
+            out = tracked.copy()
+            copied = True
+        out[j] = x
+    return out
+
+
+@numba.njit(cache=True)
 def free_adoptions(tracked: IntArray, free_: IntArray, joints: NDArray[np.bool_]) -> IntArray:
     """``tracked`` (J,) where each of ``joints`` (J,) without a marker takes the one the
     state-free labeling ``free_`` gives it, if no joint holds that marker yet (in joint order,

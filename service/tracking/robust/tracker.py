@@ -69,6 +69,7 @@ from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
     any_returning,
+    confirmed_ids_kept,
     empties_confirmed,
     free_adoptions,
     relabelings,
@@ -849,6 +850,14 @@ class RobustTracker:
         # took ghosts the state-free solve gave it (README, session 15).
         midx = untracked_adoptions(midx, fidx, subj.motion.seen_t, t - p.lost_after_s,
                                    self._head_child)  # fmt: skip
+        # A joint the solve leaves empty keeps the marker that continues the id it held, where
+        # the state-free solve confirmed that id for ``lost_after_s`` and the solve was offered
+        # it: CMU 85_02's handspring squeezes the trunk past its learned pairs, and the left
+        # shoulder, its marker in view under the same id, stayed unlabeled for 0.65 s. Limbs
+        # too: limited to the torso, 41 runs of seeds 1-55 score lower, none higher.
+        b = subj.buffers
+        midx = confirmed_ids_kept(midx, ids, available, subj.lost_id, subj.agree_n,
+                                  p.lost_after_s * self.rate, b.cidx, b.unary)  # fmt: skip
         # A marker returning to an occluded joint and its occluded child: whose is it?
         midx = self._bridge(subj, midx, markers, head_pos, pred)
         agree = agreement(midx, fidx)

@@ -1137,6 +1137,45 @@ def test_untracked_adoptions_match_a_plain_loop() -> None:
     assert adopted > 30  # the draws exercise adoptions
 
 
+def test_confirmed_ids_kept_match_a_plain_loop() -> None:
+    """Empty joints keep the offered, free marker continuing their confirmed id, in joint order."""
+    from service.tracking.robust.reid import confirmed_ids_kept
+
+    rng = np.random.default_rng(7)
+    nj, k1 = 9, 4
+    kept = 0
+    for _ in range(300):
+        n = int(rng.integers(0, 10))
+        ids = rng.permutation(20)[:n].astype(np.int64)
+        available = rng.random(n) < 0.8
+        tracked = np.where(rng.random(nj) < 0.5, rng.integers(0, max(n, 1), nj), -1)
+        tracked = np.where(tracked < n, tracked, -1).astype(np.int64)
+        lost_id = np.where(rng.random(nj) < 0.8, rng.integers(0, 20, nj), -1).astype(np.int64)
+        held = rng.integers(0, max(n, 1), nj)  # most joints last held a marker still in view
+        if n:
+            lost_id = np.where(rng.random(nj) < 0.7, ids[held], lost_id)
+        agree_n = rng.integers(0, 40, nj).astype(np.int64)
+        cidx = np.where(rng.random((nj, k1)) < 0.6, rng.integers(0, max(n, 1), (nj, k1)), -1)
+        cidx = np.where(cidx < n, cidx, -1).astype(np.int64)
+        slot = rng.integers(1, k1, nj)
+        offer = (rng.random(nj) < 0.6) & (n > 0)
+        cidx[np.flatnonzero(offer), slot[offer]] = held[offer]
+        unary = np.where((cidx >= 0) & (rng.random((nj, k1)) < 0.8), 1.0, np.inf)
+        want = tracked.copy()
+        for j in range(1, nj):
+            at = [i for i in range(n) if ids[i] == lost_id[j] and available[i]]
+            if tracked[j] >= 0 or lost_id[j] < 0 or agree_n[j] < 20 or not at:
+                continue
+            x = at[0]
+            offered = any(cidx[j, a] == x and np.isfinite(unary[j, a]) for a in range(1, k1))
+            if offered and x not in want:
+                want[j] = x
+        got = confirmed_ids_kept(tracked, ids, available, lost_id, agree_n, 20.0, cidx, unary)
+        np.testing.assert_array_equal(got, want)
+        kept += not np.array_equal(want, tracked)
+    assert kept > 30  # the draws exercise keeping
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_torso_kernels_match_the_numpy_expressions(seed: int) -> None:
     """The torso forgetting's selection and the torso guard of re-identification against the

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.tracking.robust.reid import (
+    confirmed_ids_kept,
     relabelings,
     replacement_joints,
     same_labels,
@@ -81,3 +82,53 @@ def test_one_labeling_proposes_nothing() -> None:
         other = tracked.copy()
         other[rng.integers(1, 7)] = 9
         assert not same_labels(tracked, other)
+
+
+def _kept(
+    tracked: np.ndarray,
+    *,
+    ids: np.ndarray | None = None,
+    available: np.ndarray | None = None,
+    agree_n: np.ndarray | None = None,
+    offered: bool = True,
+) -> np.ndarray:
+    """Three joints (head, shoulder, elbow), markers 0-2 with ids 10-12; the shoulder last held
+    id 11 (marker 1), the elbow id 12 (marker 2), both confirmed 30 frames."""
+    ids = _a(10, 11, 12) if ids is None else ids
+    available = np.ones(ids.shape[0], np.bool_) if available is None else available
+    agree_n = _a(0, 30, 30) if agree_n is None else agree_n
+    cidx = _a(-1, -1, -1, -1, 1, 0, -1, 2, 1).reshape(3, 3)
+    unary = np.where(cidx >= 0, 1.0, np.inf)
+    unary[:, 0] = 2.0  # "not seen"
+    if not offered:
+        unary[1, 1] = np.inf
+    return np.asarray(
+        confirmed_ids_kept(tracked, ids, available, _a(-1, 11, 12), agree_n, 30.0, cidx, unary)
+    )
+
+
+def test_a_joint_left_empty_keeps_the_marker_its_confirmed_id_continues() -> None:
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2)), [-1, 1, 2])
+
+
+def test_the_marker_is_kept_wherever_it_is_in_the_frame() -> None:
+    # the same ids in another order: marker 0 now carries the shoulder's id
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2), ids=_a(11, 10, 12)), [-1, 0, 2])
+
+
+def test_an_id_confirmed_too_briefly_is_not_kept() -> None:
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2), agree_n=_a(0, 29, 30)), [-1, -1, 2])
+
+
+def test_a_marker_the_tracking_problem_does_not_offer_is_not_kept() -> None:
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2), offered=False), [-1, -1, 2])
+
+
+def test_a_marker_another_joint_or_subject_holds_is_not_kept() -> None:
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 1)), [-1, -1, 1])  # the elbow holds it
+    gone = np.array([True, False, True])  # another subject's
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2), available=gone), [-1, -1, 2])
+
+
+def test_a_vanished_id_keeps_nothing() -> None:
+    np.testing.assert_array_equal(_kept(_a(-1, -1, 2), ids=_a(10, 13, 12)), [-1, -1, 2])

@@ -506,6 +506,13 @@ _REAL_CASES = {
     # lost a joint and moved a marker takes last frame's complete labeling.
     "a-start-committing-as-a-joint-hides-keeps-last-frames-labeling": (
         "cmu_85_12", "occlusion", 25, 8.0, 60.0, 0.99),
+    # CMU 85_02's handspring, seed 5 at 60 Hz: the squeezed trunk's torso pairs priced the left
+    # shoulder's marker, in view under the id the shoulder had held and the state-free solve
+    # had confirmed for seconds, above "not seen": unlabeled for 0.65 s (97.2 %). A joint the
+    # solve leaves empty keeps the marker its confirmed id continues, where the solve was
+    # offered it.
+    "a-joint-keeps-the-marker-its-confirmed-id-continues": (
+        "cmu_85_02", "occlusion", 5, 6.8, 60.0, 0.99),
 }  # fmt: skip
 
 
