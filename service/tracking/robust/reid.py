@@ -234,6 +234,22 @@ def empties_confirmed(
 
 
 @numba.njit(cache=True)
+def moves_confirmed(
+    proposed: IntArray, tracked: IntArray, agree_n: IntArray, min_agree: float
+) -> bool:
+    """Does ``proposed`` (J,) give another joint a marker that a joint holds in ``tracked`` and
+    has confirmed with the state-free solve for at least ``min_agree`` frames (``agree_n``)?"""
+    for j in range(tracked.shape[0]):
+        x = tracked[j]
+        if x < 0 or proposed[j] == x or agree_n[j] < min_agree:
+            continue
+        for k in range(proposed.shape[0]):
+            if proposed[k] == x:
+                return True
+    return False
+
+
+@numba.njit(cache=True)
 def untracked_adoptions(
     tracked: IntArray, free_: IntArray, seen_t: NDArray[np.float64], untracked_before: float,
     guarded: NDArray[np.bool_],

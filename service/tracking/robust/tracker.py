@@ -72,6 +72,7 @@ from service.tracking.robust.reid import (
     confirmed_ids_kept,
     empties_confirmed,
     free_adoptions,
+    moves_confirmed,
     relabelings,
     replacement_joints,
     same_labels,
@@ -893,6 +894,12 @@ class RobustTracker:
             # for seconds, to the hidden left knee for 0.45 s.
             if empties_confirmed(hyb, midx, subj.agree_n, self._head_child,
                                  p.lost_after_s * self.rate):  # fmt: skip
+                continue
+            # Nor may it give another joint a marker its joint has confirmed for that long (any
+            # joint: DTrack kept the id all along): CMU 85_12 at 60 Hz seed 22, a move gave the
+            # right wrist's marker to the right elbow and the left hand's to the right wrist,
+            # and the arm was wrong for 0.5 s.
+            if moves_confirmed(hyb, midx, subj.agree_n, p.lost_after_s * self.rate):
                 continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)

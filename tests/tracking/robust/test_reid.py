@@ -6,6 +6,7 @@ import numpy as np
 
 from service.tracking.robust.reid import (
     confirmed_ids_kept,
+    moves_confirmed,
     relabelings,
     replacement_joints,
     same_labels,
@@ -132,3 +133,18 @@ def test_a_marker_another_joint_or_subject_holds_is_not_kept() -> None:
 
 def test_a_vanished_id_keeps_nothing() -> None:
     np.testing.assert_array_equal(_kept(_a(-1, -1, 2), ids=_a(10, 13, 12)), [-1, -1, 2])
+
+
+def test_a_move_may_not_give_away_a_confirmed_marker() -> None:
+    # the wrist (joint 2) confirmed marker 5 for 30 frames; the move gives it to the elbow
+    tracked, agree_n = _a(-1, 4, 5, 6), _a(0, 30, 30, 2)
+    assert moves_confirmed(_a(-1, 5, 6, -1), tracked, agree_n, 30.0)
+    assert not moves_confirmed(_a(-1, 5, 6, -1), tracked, _a(0, 30, 29, 2), 30.0)
+
+
+def test_a_move_may_take_a_marker_from_a_joint_that_never_confirmed_it() -> None:
+    # the hand (joint 3, 2 frames) gives marker 6 to the wrist; the wrist's 5 goes nowhere
+    assert not moves_confirmed(_a(-1, 4, 6, -1), _a(-1, 4, 5, 6), _a(0, 30, 30, 2), 30.0)
+    # dropping a confirmed marker without giving it to anyone is no move of it (the torso
+    # guard, empties_confirmed, is the rule for that)
+    assert not moves_confirmed(_a(-1, 4, -1, 6), _a(-1, 4, 5, 6), _a(0, 30, 30, 2), 30.0)

@@ -513,6 +513,12 @@ _REAL_CASES = {
     # offered it.
     "a-joint-keeps-the-marker-its-confirmed-id-continues": (
         "cmu_85_02", "occlusion", 5, 6.8, 60.0, 0.99),
+    # CMU 85_12, seed 22 at 60 Hz: a re-identification move gave the right wrist's marker,
+    # under one id and confirmed by the state-free solve for seconds, to the right elbow and the
+    # left hand's to the right wrist; the arm was wrong for 0.5 s (98.3 %). A move may not give
+    # away a marker its joint has confirmed for ``lost_after_s``.
+    "a-move-does-not-give-away-a-confirmed-marker": (
+        "cmu_85_12", "occlusion", 22, 8.0, 60.0, 0.99),
 }  # fmt: skip
 
 
