@@ -274,31 +274,18 @@ def confirmed_ids_kept(
     for at least ``min_agree`` frames (``agree_n``), the marker is ``available``, this frame's
     tracking problem offers it to the joint (a usable candidate in ``cidx`` / ``unary``, J x K1)
     and no joint holds it yet (in joint order); ``tracked`` itself when none is kept."""
-    out = tracked
-    copied = False
-    for j in range(1, tracked.shape[0]):
+    nj = tracked.shape[0]
+    kept = np.full(nj, -1, np.int64)
+    for j in range(1, nj):
         if tracked[j] >= 0 or lost_id[j] < 0 or agree_n[j] < min_agree:
             continue
-        x = -1
         for i in range(ids.shape[0]):
             if ids[i] == lost_id[j] and available[i]:
-                x = i
+                for a in range(1, cidx.shape[1]):
+                    if cidx[j, a] == i and np.isfinite(unary[j, a]):
+                        kept[j] = i
                 break
-        if x < 0:
-            continue
-        offered = False
-        for a in range(1, cidx.shape[1]):
-            offered = offered or (cidx[j, a] == x and np.isfinite(unary[j, a]))
-        used = False
-        for k in range(out.shape[0]):
-            used = used or out[k] == x
-        if not offered or used:
-            continue
-        if not copied:
-            out = tracked.copy()
-            copied = True
-        out[j] = x
-    return out
+    return free_adoptions(tracked, kept, kept >= 0)
 
 
 @numba.njit(cache=True)
