@@ -235,13 +235,15 @@ def empties_confirmed(
 
 @numba.njit(cache=True)
 def moves_confirmed(
-    proposed: IntArray, tracked: IntArray, agree_n: IntArray, min_agree: float
-) -> bool:
-    """Does ``proposed`` (J,) give another joint a marker that a joint holds in ``tracked`` and
-    has confirmed with the state-free solve for at least ``min_agree`` frames (``agree_n``)?"""
+    proposed: IntArray, tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray,
+    min_agree: float,
+) -> bool:  # fmt: skip
+    """Does ``proposed`` (J,) give another joint a marker that a joint holds in ``tracked``
+    under the id it held last frame (``lost_id``), an id the state-free solve has confirmed for
+    at least ``min_agree`` frames (``agree_n``)?"""
     for j in range(tracked.shape[0]):
         x = tracked[j]
-        if x < 0 or proposed[j] == x or agree_n[j] < min_agree:
+        if x < 0 or proposed[j] == x or ids[x] != lost_id[j] or agree_n[j] < min_agree:
             continue
         for k in range(proposed.shape[0]):
             if proposed[k] == x:

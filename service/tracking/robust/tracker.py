@@ -899,7 +899,8 @@ class RobustTracker:
             # joint: DTrack kept the id all along): CMU 85_12 at 60 Hz seed 22, a move gave the
             # right wrist's marker to the right elbow and the left hand's to the right wrist,
             # and the arm was wrong for 0.5 s.
-            if moves_confirmed(hyb, midx, subj.agree_n, p.lost_after_s * self.rate):
+            if moves_confirmed(hyb, midx, ids, subj.lost_id, subj.agree_n,
+                               p.lost_after_s * self.rate):  # fmt: skip
                 continue
             if cost_t is None:
                 cost_t = self._labeling_cost(subj, midx, markers, pred, sig, head_pos, axis)

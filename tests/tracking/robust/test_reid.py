@@ -136,15 +136,24 @@ def test_a_vanished_id_keeps_nothing() -> None:
 
 
 def test_a_move_may_not_give_away_a_confirmed_marker() -> None:
-    # the wrist (joint 2) confirmed marker 5 for 30 frames; the move gives it to the elbow
+    # markers 4-6 carry ids 14-16; the wrist (joint 2) held id 15 (marker 5) for 30 agreed
+    # frames; the move gives that marker to the elbow
+    ids, lost = _a(10, 11, 12, 13, 14, 15, 16), _a(-1, 14, 15, 16)
     tracked, agree_n = _a(-1, 4, 5, 6), _a(0, 30, 30, 2)
-    assert moves_confirmed(_a(-1, 5, 6, -1), tracked, agree_n, 30.0)
-    assert not moves_confirmed(_a(-1, 5, 6, -1), tracked, _a(0, 30, 29, 2), 30.0)
+    assert moves_confirmed(_a(-1, 5, 6, -1), tracked, ids, lost, agree_n, 30.0)
+    assert not moves_confirmed(_a(-1, 5, 6, -1), tracked, ids, lost, _a(0, 30, 29, 2), 30.0)
 
 
 def test_a_move_may_take_a_marker_from_a_joint_that_never_confirmed_it() -> None:
+    ids, lost = _a(10, 11, 12, 13, 14, 15, 16), _a(-1, 14, 15, 16)
+    tracked, agree_n = _a(-1, 4, 5, 6), _a(0, 30, 30, 2)
     # the hand (joint 3, 2 frames) gives marker 6 to the wrist; the wrist's 5 goes nowhere
-    assert not moves_confirmed(_a(-1, 4, 6, -1), _a(-1, 4, 5, 6), _a(0, 30, 30, 2), 30.0)
+    assert not moves_confirmed(_a(-1, 4, 6, -1), tracked, ids, lost, agree_n, 30.0)
     # dropping a confirmed marker without giving it to anyone is no move of it (the torso
     # guard, empties_confirmed, is the rule for that)
-    assert not moves_confirmed(_a(-1, 4, -1, 6), _a(-1, 4, 5, 6), _a(0, 30, 30, 2), 30.0)
+    assert not moves_confirmed(_a(-1, 4, -1, 6), tracked, ids, lost, agree_n, 30.0)
+    # the wrist confirmed id 15 (marker 5, now the shoulder's) but holds marker 4 (id 14) this
+    # frame: its confirmation says nothing about marker 4, which the move gives to the hand
+    tracked, lost = _a(-1, 5, 4, 6), _a(-1, 15, 15, 16)
+    assert not moves_confirmed(_a(-1, 5, 6, 4), tracked, ids, lost, _a(0, 0, 30, 2), 30.0)
+    assert moves_confirmed(_a(-1, 5, 6, 4), tracked, ids, _a(-1, 15, 14, 16), agree_n, 30.0)
