@@ -222,13 +222,17 @@ def takes_coexisting(proposed: IntArray, tracked: IntArray, coexisted: NDArray[n
 
 @numba.njit(cache=True)
 def empties_confirmed(
-    proposed: IntArray, tracked: IntArray, agree_n: IntArray, guarded: NDArray[np.bool_],
-    min_agree: float,
+    proposed: IntArray, tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray,
+    guarded: NDArray[np.bool_], min_agree: float,
 ) -> bool:  # fmt: skip
     """Does ``proposed`` (J,) leave empty a ``guarded`` joint that holds a marker in ``tracked``
-    which the state-free solve has confirmed for at least ``min_agree`` frames (``agree_n``)?"""
+    under the id it held last frame (``lost_id``), an id the state-free solve has confirmed for
+    at least ``min_agree`` frames (``agree_n``)?"""
     for j in range(proposed.shape[0]):
-        if guarded[j] and tracked[j] >= 0 and proposed[j] < 0 and agree_n[j] >= min_agree:
+        x = tracked[j]
+        if not guarded[j] or x < 0 or proposed[j] >= 0 or ids[x] != lost_id[j]:
+            continue
+        if agree_n[j] >= min_agree:
             return True
     return False
 

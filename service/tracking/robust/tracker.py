@@ -892,7 +892,7 @@ class RobustTracker:
             # as found): CMU 85_02's handspring squeezes the trunk, its torso pairs cost more
             # than "not seen", and the state-free solve gave the left shoulder's marker, agreed
             # for seconds, to the hidden left knee for 0.45 s.
-            if empties_confirmed(hyb, midx, subj.agree_n, self._head_child,
+            if empties_confirmed(hyb, midx, ids, subj.lost_id, subj.agree_n, self._head_child,
                                  p.lost_after_s * self.rate):  # fmt: skip
                 continue
             # Nor may it give another joint a marker its joint has confirmed for that long (any

@@ -1203,6 +1203,10 @@ def test_torso_kernels_match_the_numpy_expressions(seed: int) -> None:
 
         proposed = np.where(rng.random(nj) < 0.3, -1, midx).astype(np.int64)
         agree_n = rng.integers(0, 200, nj).astype(np.int64)
-        emptied = head_child & (midx >= 0) & (proposed < 0)
+        ids = np.arange(100, 108, dtype=np.int64)  # marker i carries id 100 + i
+        same = rng.random(nj) < 0.8  # the marker still carries the id the joint held
+        lost_id = np.where(same, 100 + midx, 99).astype(np.int64)
+        emptied = head_child & (midx >= 0) & (proposed < 0) & same
         guard = bool(np.any(emptied & (agree_n >= 120.0)))
-        assert empties_confirmed(proposed, midx, agree_n, head_child, 120.0) is guard
+        got_guard = empties_confirmed(proposed, midx, ids, lost_id, agree_n, head_child, 120.0)
+        assert got_guard is guard
