@@ -220,19 +220,28 @@ def takes_coexisting(proposed: IntArray, tracked: IntArray, coexisted: NDArray[n
     return False
 
 
+@numba.njit(cache=True, inline="always")
+def _holds_confirmed(
+    tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray, min_agree: float,
+    j: int,
+) -> bool:  # fmt: skip
+    """Joint ``j`` holds a marker in ``tracked`` under the id it held last frame (``lost_id``),
+    an id the state-free solve has confirmed for at least ``min_agree`` frames (``agree_n``)."""
+    x = tracked[j]
+    held: bool = x >= 0 and ids[x] == lost_id[j] and agree_n[j] >= min_agree
+    return held
+
+
 @numba.njit(cache=True)
 def empties_confirmed(
     proposed: IntArray, tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray,
     guarded: NDArray[np.bool_], min_agree: float,
 ) -> bool:  # fmt: skip
-    """Does ``proposed`` (J,) leave empty a ``guarded`` joint that holds a marker in ``tracked``
-    under the id it held last frame (``lost_id``), an id the state-free solve has confirmed for
-    at least ``min_agree`` frames (``agree_n``)?"""
+    """Does ``proposed`` (J,) leave empty a ``guarded`` joint that holds a confirmed marker
+    (:func:`_holds_confirmed`)?"""
     for j in range(proposed.shape[0]):
-        x = tracked[j]
-        if not guarded[j] or x < 0 or proposed[j] >= 0 or ids[x] != lost_id[j]:
-            continue
-        if agree_n[j] >= min_agree:
+        if guarded[j] and proposed[j] < 0 and _holds_confirmed(tracked, ids, lost_id, agree_n,
+                                                               min_agree, j):  # fmt: skip
             return True
     return False
 
@@ -242,12 +251,11 @@ def moves_confirmed(
     proposed: IntArray, tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray,
     min_agree: float,
 ) -> bool:  # fmt: skip
-    """Does ``proposed`` (J,) give another joint a marker that a joint holds in ``tracked``
-    under the id it held last frame (``lost_id``), an id the state-free solve has confirmed for
-    at least ``min_agree`` frames (``agree_n``)?"""
+    """Does ``proposed`` (J,) give another joint a marker that a joint holds confirmed
+    (:func:`_holds_confirmed`)?"""
     for j in range(tracked.shape[0]):
         x = tracked[j]
-        if x < 0 or proposed[j] == x or ids[x] != lost_id[j] or agree_n[j] < min_agree:
+        if proposed[j] == x or not _holds_confirmed(tracked, ids, lost_id, agree_n, min_agree, j):
             continue
         for k in range(proposed.shape[0]):
             if proposed[k] == x:
