@@ -7,9 +7,17 @@ head's right axis (a *chirality* term, soft, so a turned head does not break it)
 four torso joints and ``K1`` slots each, the exact minimum is a branch and bound over the
 ``K1**4`` combinations (slots sorted by cost; pair costs are >= 0, so partial sums bound);
 combinations where two torso joints share a marker cost +inf.
+
+A twin pair the tracking labels *mirrored* (the right joint's marker more than 120 degrees from
+the head's right axis, seen from the left's) is no turned head: a head turns less than 90
+degrees against its trunk, and in the six captures of ``../shared/data`` the pairs never point
+more than 82 degrees from the head's right axis. Only labels taught by a wrong start keep such
+a pair (:func:`mirrored_swaps`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -19,6 +27,8 @@ from service.tracking.robust.chains import direction_cost, pair_cost
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+MIRRORED_COS = -0.5  # a twin pair pointing this far against the head's right axis is mirrored
 
 
 @numba.njit(cache=True, inline="always")
@@ -245,3 +255,50 @@ def enumerate_x(h: FloatArray, x: FloatArray, nt: int, k1: int) -> tuple[IntArra
     for t in range(nt):
         out[t] = best[t]
     return best, best_cost
+
+
+@numba.njit(cache=True)
+def mirrored_swaps(
+    midx: IntArray,
+    markers: FloatArray,
+    ids: IntArray,
+    chir_left: IntArray,
+    chir_right: IntArray,
+    axis: FloatArray,
+    count: IntArray,
+    held: IntArray,
+    frames: int,
+) -> IntArray:
+    """Indices into ``chir_left`` / ``chir_right`` whose two markers to swap this frame: the
+    pair labeled mirrored (``MIRRORED_COS``) for ``frames`` frames with the same two ids.
+
+    midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
+    axis (3,) the head's right axis; count (C,) and held (C, 2), updated in place: frames the
+    pair has been mirrored in a row and the ids it was mirrored with.
+    """
+    out = np.empty(chir_left.shape[0], np.int64)
+    n = 0
+    for q in range(chir_left.shape[0]):
+        a, b = midx[chir_left[q]], midx[chir_right[q]]
+        ok = a >= 0 and b >= 0
+        if ok:
+            d2 = 0.0
+            s = 0.0
+            for c in range(3):
+                v = markers[b, c] - markers[a, c]
+                d2 += v * v
+                s += v * axis[c]
+            ok = d2 > 0.0 and s <= MIRRORED_COS * math.sqrt(d2)
+        if not ok:
+            count[q] = 0
+            continue
+        if count[q] == 0 or held[q, 0] != ids[a] or held[q, 1] != ids[b]:
+            count[q] = 0
+            held[q, 0] = ids[a]
+            held[q, 1] = ids[b]
+        count[q] += 1
+        if count[q] >= frames:
+            count[q] = 0
+            out[n] = q
+            n += 1
+    return out[:n]

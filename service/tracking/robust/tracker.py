@@ -91,6 +91,7 @@ from service.tracking.robust.solver import (
     solve_subjects,
 )
 from service.tracking.robust.topology import Topology, build_topology
+from service.tracking.robust.torso import mirrored_swaps
 from service.tracking.skeleton import Skeleton
 from service.tracking.types import (
     FrameInput,
@@ -164,6 +165,8 @@ class _Subject:
     # per limited joint-child pair (:mod:`folds`): frames folded in a row, and with which ids
     fold_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     fold_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    mirror_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    mirror_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
     stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
 
@@ -500,6 +503,8 @@ class RobustTracker:
             buffers=TrackingBuffers.empty(nj, self.params.kmax_track + 1),
             fold_count=np.zeros(self._fold_joint.shape[0], np.int64),
             fold_ids=np.full((self._fold_joint.shape[0], 2), -1, np.int64),
+            mirror_count=np.zeros(self.topo.chir_left.shape[0], np.int64),
+            mirror_ids=np.full((self.topo.chir_left.shape[0], 2), -1, np.int64),
             stale=np.zeros(nj, np.bool_),
         )
 
@@ -921,6 +926,8 @@ class RobustTracker:
         if self._fold_joint.shape[0]:
             midx, unfolded = self._unfold(subj, midx, markers, ids, fidx)
             reinit = max(reinit, unfolded)
+        midx, unmirrored = self._unmirror(subj, midx, markers, ids, axis)
+        reinit = max(reinit, unmirrored)
         if subj.coasting:
             carried = self._head_from_trunk(subj, midx, markers, t)
             if carried is not None:
@@ -992,15 +999,40 @@ class RobustTracker:
                             subj.fold_count, subj.fold_ids, self.params.commit_frames)  # fmt: skip
         if not swap.shape[0]:
             return midx, 0
+        return self._swapped(subj, midx, self._fold_joint[swap], self._fold_child[swap]), 1
+
+    def _unmirror(
+        self, subj: _Subject, midx: IntArray, markers: FloatArray, ids: IntArray, axis: FloatArray
+    ) -> tuple[IntArray, int]:
+        """A torso twin pair labeled mirrored for ``commit_frames`` frames: its two markers
+        swapped (:func:`torso.mirrored_swaps`), the lengths and tracks the swap taught forgotten.
+
+        PiG motion, the right pelvis marker hidden at the start: the left pelvis' marker
+        started as the right pelvis (the left elbow's as the left pelvis), and when the right
+        pelvis' came back the left pelvis took it. The lengths the start taught fit the
+        mirrored pair better than the chirality term could price it, and the state-free solve
+        labeled it so too: mirrored for 2.5 s (86.0 %).
+        """
+        tp = self.topo
+        swap = mirrored_swaps(
+            midx, markers, ids, tp.chir_left, tp.chir_right, axis, subj.mirror_count,
+            subj.mirror_ids, self.params.commit_frames,
+        )  # fmt: skip
+        if not swap.shape[0]:
+            return midx, 0
+        return self._swapped(subj, midx, tp.chir_left[swap], tp.chir_right[swap]), 1
+
+    def _swapped(self, subj: _Subject, midx: IntArray, a: IntArray, b: IntArray) -> IntArray:
+        """``midx`` with the markers of the joints ``a[i]`` and ``b[i]`` swapped; what the
+        swapped labeling taught those joints (lengths, tracks) is forgotten."""
         midx = midx.copy()
-        moved = np.zeros(tp.n_joints, np.bool_)
-        for k in swap.tolist():
-            w, c = int(self._fold_joint[k]), int(self._fold_child[k])
-            midx[w], midx[c] = midx[c], midx[w]
-            moved[w] = moved[c] = True
+        moved = np.zeros(self.topo.n_joints, np.bool_)
+        for j, k in zip(a.tolist(), b.tolist(), strict=True):  # in turn: pairs may share a joint
+            midx[j], midx[k] = midx[k], midx[j]
+            moved[j] = moved[k] = True
         self._forget_lengths(subj, moved)
         self._fresh_tracks(subj, moved)
-        return midx, 1
+        return midx
 
     @staticmethod
     def _fresh_tracks(subj: _Subject, joints: BoolArray) -> None:

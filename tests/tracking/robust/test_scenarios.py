@@ -422,6 +422,12 @@ _REAL_CASES = {
     # floor of that scale the handspring's wrong run is shorter (97.0 % before).
     "occluded-joints-compare-their-uncertainty-on-one-scale": (
         "cmu_85_02", "occlusion", 3, 6.8, 60.0, 0.985),
+    # PiG motion, the right pelvis marker hidden at the start: the left pelvis' marker started
+    # as the right pelvis, and when the right one came back the left pelvis took it. The
+    # lengths the start taught kept the pair mirrored for 2.5 s (86.0 %). A twin pair labeled
+    # mirrored for three frames swaps its markers.
+    "a-mirrored-pelvis-pair-swaps-back": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 67, 8.0, None, 0.95),
     # CMU 85_12: the hidden right ankle took a heel-side spare and kept it by its id once its
     # own marker came back (the state-free solve labeled that one the ankle for 8 frames); the
     # foot, hidden next, took the ankle's marker, and the two stayed swapped for 1.3 s
