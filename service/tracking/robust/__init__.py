@@ -10,7 +10,8 @@ Modules, bottom up:
 - :mod:`.prediction` per-joint motion model (damped constant velocity, parent + head-frame offset)
 - :mod:`.candidates` gated candidate markers per joint, with their unary costs
 - :mod:`.chains`     min-sum dynamic programming over the limb chains (subtrees)
-- :mod:`.torso`      the torso loop (shoulders, pelvis markers) with a chirality term
+- :mod:`.torso`      the torso loop (shoulders, pelvis markers) with a chirality term; mirrored
+                     twin pairs to swap back
 - :mod:`.solver`     one subject's exact labeling; markers partitioned among several subjects
 - :mod:`.init`       the state-free solve (self-initialization and re-identification)
 - :mod:`.confidence` per-joint confidence and status; spare markers near measured joints
