@@ -99,16 +99,28 @@ def folded_swaps(
             now = np.linalg.norm(markers[b] - markers[a])
             swapped = np.linalg.norm(markers[d] - markers[a])
             ok = abs(swapped - expected[k]) < abs(now - expected[k])
-        if not ok:
-            count[k] = 0
-            continue
-        if count[k] == 0 or held[k, 0] != ids[b] or held[k, 1] != ids[d]:
-            count[k] = 0
-            held[k, 0] = ids[b]
-            held[k, 1] = ids[d]
-        count[k] += 1
-        if count[k] >= frames:
-            count[k] = 0
+        if persisted(ok, count, held, k, ids[b] if ok else -1, ids[d] if ok else -1, frames):
             out[n] = k
             n += 1
     return out[:n]
+
+
+@numba.njit(cache=True, inline="always")
+def persisted(
+    ok: bool, count: IntArray, held: IntArray, k: int, id_a: int, id_b: int, frames: int
+) -> bool:
+    """Whether pair ``k``'s condition ``ok`` has held for ``frames`` frames in a row with the
+    same two marker ids ``id_a``, ``id_b``; ``count`` (P,) and ``held`` (P, 2) are updated in
+    place, and the count starts over once it fires."""
+    if not ok:
+        count[k] = 0
+        return False
+    if count[k] == 0 or held[k, 0] != id_a or held[k, 1] != id_b:
+        count[k] = 0
+        held[k, 0] = id_a
+        held[k, 1] = id_b
+    count[k] += 1
+    if count[k] >= frames:
+        count[k] = 0
+        return True
+    return False

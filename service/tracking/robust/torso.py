@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from service.tracking.robust.chains import direction_cost, pair_cost
+from service.tracking.robust.folds import persisted
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -289,16 +290,7 @@ def mirrored_swaps(
                 d2 += v * v
                 s += v * axis[c]
             ok = d2 > 0.0 and s <= MIRRORED_COS * math.sqrt(d2)
-        if not ok:
-            count[q] = 0
-            continue
-        if count[q] == 0 or held[q, 0] != ids[a] or held[q, 1] != ids[b]:
-            count[q] = 0
-            held[q, 0] = ids[a]
-            held[q, 1] = ids[b]
-        count[q] += 1
-        if count[q] >= frames:
-            count[q] = 0
+        if persisted(ok, count, held, q, ids[a] if ok else -1, ids[b] if ok else -1, frames):
             out[n] = q
             n += 1
     return out[:n]
