@@ -428,6 +428,11 @@ _REAL_CASES = {
     # mirrored for three frames swaps its markers.
     "a-mirrored-pelvis-pair-swaps-back": (
         "btk_pig_motion_flatfoot_full", "occlusion", 67, 8.0, None, 0.95),
+    # CMU 85_02 at 60 Hz with ghosts: a pelvis pair swapped back still had the shoulder-to-
+    # pelvis diagonals the mirror taught, which priced it as the mirror (88.5 %). A swap
+    # forgets the torso pairs of the joints it moves.
+    "a-swapped-back-pelvis-forgets-the-diagonals-the-mirror-taught": (
+        "cmu_85_02", "both", 80, 6.8, 60.0, 0.92),
     # CMU 85_12: the hidden right ankle took a heel-side spare and kept it by its id once its
     # own marker came back (the state-free solve labeled that one the ankle for 8 frames); the
     # foot, hidden next, took the ankle's marker, and the two stayed swapped for 1.3 s
