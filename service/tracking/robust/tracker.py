@@ -1035,9 +1035,7 @@ class RobustTracker:
         for j, k in zip(a.tolist(), b.tolist(), strict=True):  # in turn: pairs may share a joint
             midx[j], midx[k] = midx[k], midx[j]
             moved[j] = moved[k] = True
-        self._forget_lengths(subj, moved)
-        tp = self.topo
-        subj.pairs.forget(moved[tp.pair_a] | moved[tp.pair_b], self._pair_ref)
+        self._forget_lengths(subj, moved, torso_pairs=True)
         self._fresh_tracks(subj, moved)
         return midx
 
@@ -1432,15 +1430,19 @@ class RobustTracker:
                                        p.learn_window_s * self.rate)  # fmt: skip
         if not some:
             return
-        self._forget_lengths(subj, gone)
-        tp = self.topo
-        subj.pairs.forget(gone[tp.pair_a] | gone[tp.pair_b], self._pair_ref)
+        self._forget_lengths(subj, gone, torso_pairs=True)
 
-    def _forget_lengths(self, subj: _Subject, joints: BoolArray) -> None:
+    def _forget_lengths(
+        self, subj: _Subject, joints: BoolArray, *, torso_pairs: bool = False
+    ) -> None:
         """What markers wrongly taken by ``joints`` (J,) taught: their bones, their children's,
-        the grandparent distances through them; the bones fall back to the twin's length (or
-        the scaled reference) until measured again."""
-        par = np.maximum(self.topo.parents, 0)
+        the grandparent distances through them, and with ``torso_pairs`` the torso pairs they
+        are in (back to the reference); the bones fall back to the twin's length (or the scaled
+        reference) until measured again."""
+        tp = self.topo
+        if torso_pairs:
+            subj.pairs.forget(joints[tp.pair_a] | joints[tp.pair_b], self._pair_ref)
+        par = np.maximum(tp.parents, 0)
         bone = joints | joints[par]
         bone[0] = False
         subj.bones.forget(bone)
