@@ -263,6 +263,20 @@ def moves_confirmed(
     return False
 
 
+def taught_by_moved(
+    tracked: IntArray, adopted: IntArray, bone_count: NDArray[np.float64], agree_n: IntArray
+) -> NDArray[np.bool_]:
+    """(J,) joints whose marker in ``tracked`` the adopted move gives another joint, and whose
+    lengths that marker taught: their bone was measured (``bone_count`` > 0), and no more often
+    than they held the marker with the state-free solve agreeing (``agree_n``) plus the start's
+    one measurement. A joint that knew the bone before it took the marker keeps what it knew.
+    """
+    moved = (tracked >= 0) & (adopted != tracked) & np.isin(tracked, adopted[adopted >= 0])
+    moved[0] = False
+    out: NDArray[np.bool_] = moved & (bone_count > 0) & (bone_count <= agree_n + 1)
+    return out
+
+
 @numba.njit(cache=True)
 def untracked_adoptions(
     tracked: IntArray, free_: IntArray, seen_t: NDArray[np.float64], untracked_before: float,

@@ -77,6 +77,7 @@ from service.tracking.robust.reid import (
     replacement_joints,
     same_labels,
     takes_coexisting,
+    taught_by_moved,
     untracked_adoptions,
     with_swap_parent,
 )
@@ -918,6 +919,15 @@ class RobustTracker:
         subj.reid_counts = counts
         changed = adopt != midx if proposals else None  # nothing proposed: nothing adopted
         if changed is not None and np.count_nonzero(changed):
+            # A joint whose marker the move gives another joint forgets the lengths that marker
+            # taught it, or they keep its own marker out: PiG motion, the right wrist's marker
+            # started as the right pelvis (hidden at the start), and once a move gave it back
+            # to the wrist, the pelvis' head distance (the wrist's, 33 % long) left both pelvis
+            # markers unlabeled for 2.6 s (86.3 %). The move resets the pelvis' track, so the
+            # 1 s forget of an unseen torso joint never came.
+            taught = taught_by_moved(midx, adopt, subj.bones.count, subj.agree_n)
+            if taught.any():
+                self._forget_lengths(subj, taught, torso_pairs=True)
             midx = adopt
             agree = agreement(midx, fidx)  # the lengths learn from the adopted labeling
             subj.agree = agree

@@ -10,6 +10,7 @@ from service.tracking.robust.reid import (
     relabelings,
     replacement_joints,
     same_labels,
+    taught_by_moved,
     with_swap_parent,
 )
 
@@ -157,3 +158,36 @@ def test_a_move_may_take_a_marker_from_a_joint_that_never_confirmed_it() -> None
     tracked, lost = _a(-1, 5, 4, 6), _a(-1, 15, 15, 16)
     assert not moves_confirmed(_a(-1, 5, 6, 4), tracked, ids, lost, _a(0, 0, 30, 2), 30.0)
     assert moves_confirmed(_a(-1, 5, 6, 4), tracked, ids, _a(-1, 15, 14, 16), agree_n, 30.0)
+
+
+def test_a_joint_whose_marker_a_move_gives_away_forgets_what_it_learned_from_it() -> None:
+    # joints: head, pelvis (held marker 7, the wrist's), wrist (none), knee (marker 3); the
+    # move gives 7 to the wrist and leaves the pelvis empty
+    tracked, adopted = _a(-1, 7, -1, 3), _a(-1, -1, 7, 3)
+    count = np.array([0.0, 1.0, 0.0, 40.0])
+    # the pelvis' one measurement (the start's) is the marker's, agreed or not
+    np.testing.assert_array_equal(
+        taught_by_moved(tracked, adopted, count, _a(0, 0, 0, 40)), [False, True, False, False]
+    )
+    # measured 12 times while holding it agreed 11: all the marker's (with the start's one)
+    np.testing.assert_array_equal(
+        taught_by_moved(tracked, adopted, np.array([0.0, 12.0, 0, 40]), _a(0, 11, 0, 40)),
+        [False, True, False, False],
+    )
+    # measured more often than that: it knew the bone before (another marker taught it)
+    assert not taught_by_moved(
+        tracked, adopted, np.array([0.0, 13.0, 0, 40]), _a(0, 11, 0, 40)
+    ).any()
+    # never measured: nothing to forget
+    assert not taught_by_moved(tracked, adopted, np.zeros(4), _a(0, 0, 0, 40)).any()
+
+
+def test_a_joint_whose_marker_goes_nowhere_forgets_nothing() -> None:
+    count, agree_n = np.array([0.0, 1.0, 1.0, 1.0]), _a(0, 0, 0, 0)
+    # the pelvis drops marker 7 (no joint takes it) and the wrist takes marker 5
+    assert not taught_by_moved(_a(-1, 7, -1, 3), _a(-1, -1, 5, 3), count, agree_n).any()
+    # a swap gives each joint's marker to the other: both forget
+    np.testing.assert_array_equal(
+        taught_by_moved(_a(-1, 7, 5, 3), _a(-1, 5, 7, 3), count, agree_n),
+        [False, True, True, False],
+    )

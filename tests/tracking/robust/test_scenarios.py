@@ -530,6 +530,12 @@ _REAL_CASES = {
     # away a marker its joint has confirmed for ``lost_after_s``.
     "a-move-does-not-give-away-a-confirmed-marker": (
         "cmu_85_12", "occlusion", 22, 8.0, 60.0, 0.99),
+    # PiG motion, the right pelvis marker hidden at the start: the right wrist's marker started
+    # as the right pelvis, and once a move gave it back to the wrist, the head distance it had
+    # taught the pelvis (33 % long) kept both pelvis markers unlabeled for 2.6 s (86.3 %). A
+    # joint whose marker a move gives away forgets what that marker taught it.
+    "a-joint-whose-marker-a-move-gives-away-forgets-what-it-taught": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 83, 8.0, None, 0.97),
 }  # fmt: skip
 
 
