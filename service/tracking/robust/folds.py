@@ -14,6 +14,14 @@ joint is nearer the length expected for it (the caller's: the reference, not the
 the shift taught), is undone by swapping the two markers; the caller forgets the lengths the
 shift taught. Two markers that came into view in the same frame (an arm back from a long gap,
 wrist and hand at once) may be swapped: nothing but the fold tells them apart.
+
+The age test keeps a spare taken by the joint (newer than the child's marker) from moving the
+child's marker onto the joint; it is waived where the state-free solve confirms the marker of
+the joint's parent, from which the bend is measured: a shift can leave the child holding the
+older marker (PiG motion: the wrist hidden at the start, the hand hidden next; the wrist's
+marker came back first and the hand took it, then the hand's came back and the wrist took it,
+and the arm stayed folded for 1.8 s). A wrong parent (the elbow on the other wrist's marker)
+folds a right arm, and is not confirmed.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
 
 
 def fold_pairs(
@@ -74,13 +83,15 @@ def folded_swaps(
     count: IntArray,
     held: IntArray,
     frames: int,
+    parent_confirmed: BoolArray,
 ) -> IntArray:
     """Indices into ``joints`` / ``children`` whose two markers to swap this frame.
 
     midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
     born (n,) s since when each marker is in view; expected (P,) mm: the bone into each pair's
     joint; count (P,) and held (P, 2), updated in place: frames the pair has folded in a row
-    and the ids it folded with.
+    and the ids it folded with; parent_confirmed (P,): the pairs whose joint's parent marker
+    the state-free solve confirms this frame (no marker-age test for them).
     """
     out = np.empty(joints.shape[0], np.int64)
     n = 0
@@ -93,7 +104,7 @@ def folded_swaps(
             ok = (
                 _cos(markers[a], markers[b], markers[d]) < cos_lim[k]
                 and _cos(markers[a], markers[d], markers[b]) >= cos_lim[k]
-                and born[d] >= born[b]
+                and (born[d] >= born[b] or parent_confirmed[k])
             )
         if ok:
             now = np.linalg.norm(markers[b] - markers[a])

@@ -1004,9 +1004,12 @@ class RobustTracker:
         """
         tp = self.topo
         anchored = free_adoptions(midx, fidx, self._fold_parent)
+        e = tp.parents[self._fold_joint]
+        confirmed = (fidx[e] >= 0) & (fidx[e] == anchored[e])
         swap = folded_swaps(anchored, markers, ids, self._born_now, tp.parents, self._fold_joint,
                             self._fold_child, self._fold_cos, self._fold_expected,
-                            subj.fold_count, subj.fold_ids, self.params.commit_frames)  # fmt: skip
+                            subj.fold_count, subj.fold_ids, self.params.commit_frames,
+                            confirmed)  # fmt: skip
         if not swap.shape[0]:
             return midx, 0
         return self._swapped(subj, midx, self._fold_joint[swap], self._fold_child[swap]), 1

@@ -36,11 +36,13 @@ class _Run:
         self.held = np.full((self.joints.shape[0], 2), -1, np.int64)
 
     def step(self, midx: list[int], markers: np.ndarray, born: list[float],
-             ids: list[int] | None = None) -> list[int]:  # fmt: skip
+             ids: list[int] | None = None,
+             parent_confirmed: bool = False) -> list[int]:  # fmt: skip
         out = folded_swaps(
             np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12], np.int64),
             np.array(born, np.float64), PARENTS, self.joints, self.children, self.cos,
             self.expected, self.count, self.held, 3,
+            np.full(self.joints.shape[0], parent_confirmed),
         )  # fmt: skip
         return list(out.tolist())
 
@@ -93,6 +95,19 @@ def test_no_swap_when_the_childs_marker_is_the_older_one() -> None:
     run, arm = _Run(), _arm(50.0)
     for _ in range(5):
         assert run.step([-1, 0, 2, 1], arm, [0.0, 0.0, 1.0]) == []
+
+
+def test_the_age_test_is_waived_where_the_parent_marker_is_confirmed() -> None:
+    # the child holds the older marker (the wrist's came back first and the hand took it, then
+    # the hand's came back and the wrist took it); the elbow's marker confirmed by the state-free
+    # solve: the bend is measured from a right parent, and the shift is undone
+    run, arm = _Run(), _arm(50.0)
+    steps = [run.step([-1, 0, 2, 1], arm, [0.0, 0.0, 1.0], parent_confirmed=True) for _ in range(3)]
+    assert steps == [[], [], [0]]
+    # the waiver lifts the age test only: an arm within its range is still left alone
+    run, arm = _Run(), _arm(50.0)
+    for _ in range(5):
+        assert run.step([-1, 0, 1, 2], arm, [0.0, 1.0, 0.0], parent_confirmed=True) == []
 
 
 def test_no_swap_when_the_swapped_bone_fits_the_expected_length_worse() -> None:

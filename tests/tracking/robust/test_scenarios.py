@@ -536,6 +536,13 @@ _REAL_CASES = {
     # joint whose marker a move gives away forgets what that marker taught it.
     "a-joint-whose-marker-a-move-gives-away-forgets-what-it-taught": (
         "btk_pig_motion_flatfoot_full", "occlusion", 83, 8.0, None, 0.97),
+    # PiG motion at 60 Hz, the left wrist hidden at the start: the hand's marker started as the
+    # wrist; the hand hidden next, the wrist's marker came back first and the hand took it,
+    # then the hand's came back and the wrist took it. The arm stayed folded for 1.8 s, but the
+    # hand held the older marker, which the fold repair's age test read as a spare at the wrist
+    # (87.6 %). Where the state-free solve confirms the elbow's marker, the age test is waived.
+    "a-fold-whose-child-holds-the-older-marker-swaps-back": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 81, 8.0, 60.0, 0.93),
 }  # fmt: skip
 
 
