@@ -246,6 +246,16 @@ def empties_confirmed(
     return False
 
 
+def empties_unconfirmed_torso(
+    proposed: IntArray, tracked: IntArray, agree_n: IntArray, torso: NDArray[np.bool_]
+) -> bool:
+    """Does ``proposed`` (J,) move markers only from ``torso`` joints whose present marker the
+    state-free solve never confirmed (``agree_n`` 0), and from one at least?"""
+    gives = (tracked >= 0) & (proposed != tracked)
+    gives[0] = False
+    return bool(gives.any() and np.all(torso[gives] & (agree_n[gives] == 0)))
+
+
 @numba.njit(cache=True)
 def moves_confirmed(
     proposed: IntArray, tracked: IntArray, ids: IntArray, lost_id: IntArray, agree_n: IntArray,

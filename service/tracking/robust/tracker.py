@@ -71,6 +71,7 @@ from service.tracking.robust.reid import (
     any_returning,
     confirmed_ids_kept,
     empties_confirmed,
+    empties_unconfirmed_torso,
     free_adoptions,
     moves_confirmed,
     relabelings,
@@ -129,6 +130,8 @@ class _Subject:
     tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
+    # frames in a row each move that empties unconfirmed torso joints was proposed
+    reid_unconfirmed: dict[tuple[int, ...], int] = field(default_factory=dict)
     # Marker ids left unlabeled last frame and, per id, the bitmask of joints it sat next to
     coexist_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     coexist_bits: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -871,6 +874,7 @@ class RobustTracker:
         subj.agree = agree
         cost_t = None
         counts: dict[tuple[int, ...], int] = {}
+        unconfirmed: dict[tuple[int, ...], int] = {}
         proposals: list[tuple[IntArray, tuple[int, ...]]] = []
         if not same_labels(midx, fidx):  # one labeling proposes no correction of itself
             # A swap of a joint and its child is judged with the joint's parent where tracking
@@ -916,7 +920,21 @@ class RobustTracker:
                 if counts[key] >= p.commit_frames:
                     adopt[list(key)] = hyb[list(key)]
                     del counts[key]
+            # A move that takes its markers only from torso joints the state-free solve never
+            # confirmed under them is adopted once proposed for ``lost_after_s`` in a row, at
+            # any cost: tracking prices it with the lengths a wrong start taught. PiG motion at
+            # 60 Hz, the right pelvis hidden at the start: the right wrist's marker started as
+            # the pelvis, the state-free solve gave it to the wrist in every frame, and the
+            # pelvis' own marker, back at 0.8 s, stayed unlabeled to the end (85.2 %).
+            elif np.isfinite(cost_h) and empties_unconfirmed_torso(
+                hyb, midx, subj.agree_n, self._head_child
+            ):
+                unconfirmed[key] = subj.reid_unconfirmed.get(key, 0) + 1
+                if unconfirmed[key] >= p.lost_after_s * self.rate:
+                    adopt[list(key)] = hyb[list(key)]
+                    del unconfirmed[key]
         subj.reid_counts = counts
+        subj.reid_unconfirmed = unconfirmed
         changed = adopt != midx if proposals else None  # nothing proposed: nothing adopted
         if changed is not None and np.count_nonzero(changed):
             # A joint whose marker the move gives another joint forgets the lengths that marker

@@ -543,6 +543,13 @@ _REAL_CASES = {
     # (87.6 %). Where the state-free solve confirms the elbow's marker, the age test is waived.
     "a-fold-whose-child-holds-the-older-marker-swaps-back": (
         "btk_pig_motion_flatfoot_full", "occlusion", 81, 8.0, 60.0, 0.93),
+    # PiG motion at 60 Hz, the right pelvis hidden at the start: the right wrist's marker
+    # started as the pelvis; the state-free solve gave it to the wrist in every frame, but
+    # tracking priced that move with the lengths the start taught, and the pelvis' own marker,
+    # back at 0.8 s, stayed unlabeled to the end (85.2 %). A move that empties only torso
+    # joints the state-free solve never confirmed is adopted once proposed for 1 s.
+    "a-torso-joint-the-state-free-solve-never-confirmed-gives-its-marker-away": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 90, 8.0, 60.0, 0.94),
 }  # fmt: skip
 
 
