@@ -246,7 +246,7 @@ def empties_confirmed(
     return False
 
 
-def empties_unconfirmed_torso(
+def takes_only_unconfirmed_torso(
     proposed: IntArray, tracked: IntArray, agree_n: IntArray, torso: NDArray[np.bool_]
 ) -> bool:
     """Does ``proposed`` (J,) move markers only from ``torso`` joints whose present marker the

@@ -71,13 +71,13 @@ from service.tracking.robust.reid import (
     any_returning,
     confirmed_ids_kept,
     empties_confirmed,
-    empties_unconfirmed_torso,
     free_adoptions,
     moves_confirmed,
     relabelings,
     replacement_joints,
     same_labels,
     takes_coexisting,
+    takes_only_unconfirmed_torso,
     taught_by_moved,
     untracked_adoptions,
     with_swap_parent,
@@ -130,7 +130,7 @@ class _Subject:
     tentative: IntArray | None = None  # (J,) marker index of last frame's state-free labeling
     tentative_pos: FloatArray | None = None  # (J, 3) mm
     reid_counts: dict[tuple[int, ...], int] = field(default_factory=dict)
-    # frames in a row each move that empties unconfirmed torso joints was proposed
+    # frames in a row each move taking markers only from unconfirmed torso joints was proposed
     reid_unconfirmed: dict[tuple[int, ...], int] = field(default_factory=dict)
     # Marker ids left unlabeled last frame and, per id, the bitmask of joints it sat next to
     coexist_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -926,7 +926,7 @@ class RobustTracker:
             # 60 Hz, the right pelvis hidden at the start: the right wrist's marker started as
             # the pelvis, the state-free solve gave it to the wrist in every frame, and the
             # pelvis' own marker, back at 0.8 s, stayed unlabeled to the end (85.2 %).
-            elif np.isfinite(cost_h) and empties_unconfirmed_torso(
+            elif np.isfinite(cost_h) and takes_only_unconfirmed_torso(
                 hyb, midx, subj.agree_n, self._head_child
             ):
                 unconfirmed[key] = subj.reid_unconfirmed.get(key, 0) + 1

@@ -6,11 +6,11 @@ import numpy as np
 
 from service.tracking.robust.reid import (
     confirmed_ids_kept,
-    empties_unconfirmed_torso,
     moves_confirmed,
     relabelings,
     replacement_joints,
     same_labels,
+    takes_only_unconfirmed_torso,
     taught_by_moved,
     with_swap_parent,
 )
@@ -198,10 +198,10 @@ def test_a_move_from_unconfirmed_torso_joints_only_is_told_apart() -> None:
     # joints: head, pelvis (torso, holds marker 7, the wrist's), wrist (none), knee (marker 3)
     torso = np.array([False, True, False, False])
     tracked, proposed = _a(-1, 7, -1, 3), _a(-1, -1, 7, 3)
-    assert empties_unconfirmed_torso(proposed, tracked, _a(0, 0, 0, 40), torso)
+    assert takes_only_unconfirmed_torso(proposed, tracked, _a(0, 0, 0, 40), torso)
     # the state-free solve confirmed the pelvis' marker once: not this rule's move
-    assert not empties_unconfirmed_torso(proposed, tracked, _a(0, 1, 0, 40), torso)
+    assert not takes_only_unconfirmed_torso(proposed, tracked, _a(0, 1, 0, 40), torso)
     # the move also takes the knee's marker (a limb joint): not this rule's move
-    assert not empties_unconfirmed_torso(_a(-1, -1, 7, 9), tracked, _a(0, 0, 0, 0), torso)
+    assert not takes_only_unconfirmed_torso(_a(-1, -1, 7, 9), tracked, _a(0, 0, 0, 0), torso)
     # nothing taken from anyone (the wrist only fills): no move
-    assert not empties_unconfirmed_torso(_a(-1, 7, 5, 3), tracked, _a(0, 0, 0, 0), torso)
+    assert not takes_only_unconfirmed_torso(_a(-1, 7, 5, 3), tracked, _a(0, 0, 0, 0), torso)
