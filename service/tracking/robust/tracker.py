@@ -241,8 +241,9 @@ class RobustTracker:
         # the learned length (the shift taught it; on PiG's walk both arms were shifted, so
         # not the twin's either).
         self._fold_expected = self._bone_ref[self._fold_joint]
-        self._fold_parent = np.zeros(self.topo.n_joints, np.bool_)  # where bends are measured from
-        self._fold_parent[par[self._fold_joint]] = True
+        self._fold_from = par[self._fold_joint]  # each pair's joint's parent: bends measured from
+        self._fold_parent = np.zeros(self.topo.n_joints, np.bool_)
+        self._fold_parent[self._fold_from] = True
         self._head_child = par == 0
         self.reset()
 
@@ -1022,7 +1023,7 @@ class RobustTracker:
         """
         tp = self.topo
         anchored = free_adoptions(midx, fidx, self._fold_parent)
-        e = tp.parents[self._fold_joint]
+        e = self._fold_from
         confirmed = (fidx[e] >= 0) & (fidx[e] == anchored[e])
         swap = folded_swaps(anchored, markers, ids, self._born_now, tp.parents, self._fold_joint,
                             self._fold_child, self._fold_cos, self._fold_expected,
