@@ -279,6 +279,19 @@ def assigned_markers(prob: Problem, slots: IntArray) -> IntArray:
     return out
 
 
+def slots_of(prob: Problem, midx: IntArray) -> IntArray:
+    """(J,) the slot of each joint's marker in ``midx`` (J,) among its candidates in ``prob``,
+    the inverse of :func:`assigned_markers`: 0 ("not seen") for a joint without a marker and
+    for the head, -1 for a marker that is not among its joint's candidates."""
+    out = np.zeros(midx.shape[0], np.int64)
+    for j in np.flatnonzero(midx >= 0).tolist():
+        if j == 0:
+            continue
+        hit = np.flatnonzero(prob.cidx[j, 1:] == midx[j])
+        out[j] = int(hit[0]) + 1 if hit.shape[0] else -1
+    return out
+
+
 @numba.njit(cache=True)
 def claim_markers(cidx: IntArray, slots: IntArray, owned: IntArray, subject: int) -> IntArray:
     """(J,) marker index per joint of ``subject`` (-1: not seen), markers already ``owned``

@@ -13,7 +13,9 @@ Theory of operation, per frame:
    see and fits the skeleton clearly better for ``commit_frames`` frames in a row, it is adopted
    (a re-identification; counted). A subject with nothing seen for ``lost_after_s`` starts over.
 4. An uncommitted subject commits once its state-free labeling sees the torso and most joints,
-   has symmetric left/right bones and stayed the same for ``commit_frames`` frames.
+   has symmetric left/right bones and stayed the same for ``commit_frames`` frames. After a
+   start that saw part of the body, the start's own solve looks again at fuller frames, and a
+   complete labeling that fits clearly better starts the subject over (:meth:`_second_look`).
 5. The motion model and the bone lengths learn from the labeled markers; occluded joints are
    reported ``predicted`` with their bone lengths kept.
 """
@@ -88,7 +90,9 @@ from service.tracking.robust.solver import (
     assigned_markers,
     available_to,
     claim_markers,
+    evaluate,
     slots_cost,
+    slots_of,
     solve_exclusive,
     solve_subjects,
 )
@@ -173,6 +177,12 @@ class _Subject:
     mirror_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
     stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
+    # The start saw part of the body: its labeling is checked against the start's own solve
+    # on fuller frames (:meth:`_second_look`) until tracking sees every joint or they agree;
+    # the ids of the last differing complete labeling, and the frames in a row it came out
+    partial_start: bool = False
+    second_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
+    second_n: int = 0
 
 
 def at_child_end(
@@ -649,10 +659,15 @@ class RobustTracker:
         head_rot: FloatArray,
         frame: FloatArray,
         bone_dir: FloatArray,
+        *,
+        learned: bool = True,
     ) -> Problem:
+        """The state-free problem in ``frame``: a committed subject's with its ``learned``
+        lengths, else the start's (anthropometric ranges)."""
         p = self.params
         prior = head_pos + subj.pose @ frame.T
-        if subj.committed:
+        learned = learned and subj.committed
+        if learned:
             bl, bs = subj.bones.mean, subj.bones.sigma(p)
             pl, ps = subj.pairs.mean, subj.pairs.sigma(p)
             tol = 1.5 * bs * math.sqrt(2.0 * p.pair_cap)
@@ -664,9 +679,9 @@ class RobustTracker:
             hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
         cidx, cpos, csig, unary = free.free_candidates(
             markers, available, head_pos, self.topo.parents, prior, self._prior_sig, frame,
-            np.maximum(lo, 0.0), hi, p.miss_cost if subj.committed else p.start_miss_cost,
+            np.maximum(lo, 0.0), hi, p.miss_cost if learned else p.start_miss_cost,
             free.PRIOR_CAP,
-            p.kmax_free if subj.committed else p.kmax_start,
+            p.kmax_free if learned else p.kmax_start,
         )  # fmt: skip
         csig[0, 0] = p.noise_mm
         return Problem(cidx, cpos, csig, unary, bl, bs, pl, ps, self._axis(head_rot), bone_dir,
@@ -836,6 +851,13 @@ class RobustTracker:
         reinit = 0
         if subj.start_ids.shape[0] and t - subj.commit_t <= p.lost_after_s:
             self._forget_vanished_start(subj, ids[available])
+        if subj.partial_start and not subj.coasting:
+            second = self._second_look(subj, midx, markers, ids, available, head_pos, head_rot,
+                                       t)  # fmt: skip
+            if second is not None:
+                fresh = self._restart(subj)
+                fresh.head_rot, fresh.anchor_state = subj.head_rot, subj.anchor_state
+                return self._start(fresh, second, markers, ids, head_pos, head_rot, t, 0.0), 1
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
         fidx, new_differs = self._reid_labeling(subj, markers, available, midx, head_pos,
@@ -1008,6 +1030,91 @@ class RobustTracker:
             joint_confidence=conf,
         )
         return res, reinit
+
+    def _second_look(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        ids: IntArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        t: float,
+    ) -> IntArray | None:
+        """After a start that saw part of the body: the start's own labeling of this frame,
+        where it sees every joint, differs from tracking's, came out the same for
+        ``commit_frames`` frames and fits the joints tracking sees clearly better (by
+        ``reid_margin``, under the anthropometric prior); else None.
+
+        With joints hidden, the prior fits the markers of a limb or the trunk shifted by one
+        joint as well as the right labeling (a hidden joint costs its neighbours' dangles, a
+        limb end one), and the lengths learned from a shifted start then keep it so: PiG
+        motion at 60 Hz, the left pelvis, a wrist, an ankle and a foot hidden at the start,
+        the right pelvis' marker started as the left pelvis, the right wrist's as the right
+        pelvis and the right hand's as the wrist; the left pelvis' own marker, back at 0.6 s,
+        stayed unlabeled for 2 s (60.6 %). Once every joint is in view the prior decides.
+        Tracking that sees every joint ends the check, as does a complete start labeling the
+        same as tracking's, or ``learn_window_s`` since the commit (each look is a start
+        solve, 1-22 ms). Only markers tracking leaves unlabeled fill its empty joints; the
+        gain on the joints it sees is what counts, or a spare filling a hidden joint would
+        shift a limb. Nor may it give an occluded joint a marker in view beside its own, or
+        move a marker the state-free solve has confirmed for ``lost_after_s`` (the
+        re-identification's rules).
+        """
+        nj = self.topo.n_joints
+        p = self.params
+        seen = midx >= 0
+        seen[0] = False
+        if seen[1:].all() or t - subj.commit_t > p.learn_window_s:
+            subj.partial_start = False
+            return None
+        spare = available.copy()
+        spare[midx[seen]] = False
+        if not spare.any() or np.count_nonzero(available) < nj - 1:
+            return None  # no marker to fill an empty joint with
+        base = free.body_frame(head_pos, head_rot, self.skeleton.head_axes, markers, available,
+                               self._reach_max)  # fmt: skip
+        if base[2, 2] < UPRIGHT_COS:
+            return None  # the start problem of a person lying is posed along the trunk
+        yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
+        head_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
+        prob = self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw, head_dir,
+                                     learned=False)  # fmt: skip
+        prob = self._by_twin_limbs(prob, markers)
+        slots, _ = solve_exclusive(self.topo, prob, p.chirality_cost, p.pair_cap, p.start_depth)
+        lab = assigned_markers(prob, slots)
+        lab = free.prune_implausible(lab, markers, head_pos, self.topo, self._bone_ref, p)
+        lab = self._ends_by_twins(lab, markers, head_pos)
+        if np.any(lab[1:] < 0):
+            subj.second_n = 0
+            return None
+        lab_ids = ids[lab]
+        lab_ids[0] = -1
+        if np.array_equal(lab[seen], midx[seen]):
+            subj.partial_start = False  # a complete view agrees: the start stands
+            return None
+        if subj.second_n and np.array_equal(subj.second_ids, lab_ids):
+            subj.second_n += 1
+        else:
+            subj.second_ids, subj.second_n = lab_ids, 1
+        if subj.second_n < p.commit_frames:
+            return None
+        if takes_coexisting(lab, midx, subj.coexisted) or moves_confirmed(
+            lab, midx, ids, subj.lost_id, subj.agree_n, p.lost_after_s * self.rate
+        ):
+            return None
+        # Compared on the joints tracking sees with a marker the start problem could give them
+        # (a marker not among its joint's candidates leaves the joint out of both)
+        tracked, second = slots_of(prob, midx), slots_of(prob, lab)
+        same = tracked > 0
+        if np.any(second[same] < 0):
+            return None
+        tracked, second = np.where(same, tracked, 0), np.where(same, second, 0)
+        tp = self.topo
+        cost_t = evaluate(tp, prob, tracked, p.chirality_cost, p.pair_cap)
+        cost_s = evaluate(tp, prob, second, p.chirality_cost, p.pair_cap)
+        return lab if cost_s < cost_t - p.reid_margin else None
 
     def _unfold(
         self, subj: _Subject, midx: IntArray, markers: FloatArray, ids: IntArray, fidx: IntArray
@@ -1204,13 +1311,7 @@ class RobustTracker:
         midx = self._ends_by_twins(midx, markers, head_pos)
         if subj.stable >= p.commit_frames - 1:  # this frame may commit
             midx = self._carried_start(subj, midx, markers, available, dt)
-        seen = midx >= 0
-        seen[0] = True
-        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
-        pos[0] = head_pos
-        par = np.maximum(self.topo.parents, 0)
-        lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
-        lengths[0] = np.nan
+        seen, pos, lengths = self._start_lengths(midx, markers, head_pos)
         torso_seen = int(np.sum(~seen[self.topo.torso])) <= COMMIT_TORSO_MISSING
         lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
         hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
@@ -1231,31 +1332,73 @@ class RobustTracker:
         prev_pos = subj.tentative_pos
         subj.tentative = midx.copy() if valid else None
         subj.tentative_pos = pos.copy() if valid else None
-        conf = np.where(seen, 0.3, 0.0) if valid else np.zeros(nj)
         if valid and subj.stable >= p.commit_frames:
-            self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
-            subj.start_ids = np.where(midx >= 0, ids[np.maximum(midx, 0)], -1)
-            subj.start_ids[0] = -1
-            subj.commit_t = t
-            rivals = self._start_rivals(prob, midx)
-            subj.rivals = {int(ids[i]): b for i, b in rivals.items()}
-            conf = np.where(seen, 0.6, 0.0)
-        conf[0] = 1.0
-        status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.MISSING))
+            return self._start(subj, midx, markers, ids, head_pos, head_rot, t, dt, prob,
+                               prev_pos)  # fmt: skip
         if not valid:
-            status = np.full(nj, int(JointStatus.MISSING))
-            status[0] = int(JointStatus.MEASURED)
             midx = np.full(nj, -1, np.int64)
+            seen = np.zeros(nj, np.bool_)
             pos = np.full((nj, 3), np.nan)
             pos[0] = head_pos
-        out_idx = midx.copy()
+        return self._start_result(subj, midx, pos, seen, 0.3)
+
+    def _start_lengths(
+        self, midx: IntArray, markers: FloatArray, head_pos: FloatArray
+    ) -> tuple[BoolArray, FloatArray, FloatArray]:
+        """A start labeling's joints seen (J,) (the head too), positions (J, 3) mm (NaN:
+        unseen) and bone lengths (J,) mm (NaN: an end unseen)."""
+        seen = midx >= 0
+        seen[0] = True
+        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
+        pos[0] = head_pos
+        par = np.maximum(self.topo.parents, 0)
+        lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
+        lengths[0] = np.nan
+        return seen, pos, lengths
+
+    def _start(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        ids: IntArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        t: float,
+        dt: float,
+        prob: Problem | None = None,
+        prev_pos: FloatArray | None = None,
+    ) -> SubjectResult:
+        """Commit ``subj`` to the start labeling ``midx`` (its rivals from the start problem
+        ``prob``, its velocities from last frame's ``prev_pos``, where given)."""
+        seen, pos, lengths = self._start_lengths(midx, markers, head_pos)
+        self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
+        subj.start_ids = np.where(midx >= 0, ids[np.maximum(midx, 0)], -1)
+        subj.start_ids[0] = -1
+        subj.commit_t = t
+        subj.partial_start = not subj.lying and not bool(np.all(seen))
+        if prob is not None:
+            rivals = self._start_rivals(prob, midx)
+            subj.rivals = {int(ids[i]): b for i, b in rivals.items()}
+        return self._start_result(subj, midx, pos, seen, 0.6)
+
+    def _start_result(
+        self, subj: _Subject, midx: IntArray, pos: FloatArray, seen: BoolArray, level: float
+    ) -> SubjectResult:
+        """A subject's result at or before its start: joints ``seen`` measured, at
+        confidence ``level``, the others missing (the head measured, confidence 1)."""
+        conf = np.where(seen, level, 0.0)
+        conf[0] = 1.0
+        status = np.where(seen, int(JointStatus.MEASURED), int(JointStatus.MISSING))
+        status[0] = int(JointStatus.MEASURED)
+        out_idx = midx.astype(np.int64)  # a copy
         out_idx[0] = -1
         return SubjectResult(
             body_id=subj.body_id,
             state=SubjectState.TRACKING if subj.committed else SubjectState.INITIALIZING,
             confidence=float(np.mean(conf)),
             positions=pos,
-            marker_index=out_idx.astype(np.int64),
+            marker_index=out_idx,
             status=status.astype(np.int64),
             joint_confidence=conf.astype(np.float64),
         )

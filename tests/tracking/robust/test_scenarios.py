@@ -550,6 +550,13 @@ _REAL_CASES = {
     # joints the state-free solve never confirmed is adopted once proposed for 1 s.
     "a-torso-joint-the-state-free-solve-never-confirmed-gives-its-marker-away": (
         "btk_pig_motion_flatfoot_full", "occlusion", 90, 8.0, 60.0, 0.94),
+    # PiG motion at 60 Hz, the left pelvis, left wrist, left foot and right ankle hidden at the
+    # start: the right pelvis' marker started as the left pelvis, the right wrist's as the
+    # right pelvis, the right hand's as the wrist, and the lengths they taught kept the left
+    # pelvis' own marker, back at 0.6 s, unlabeled for 2 s (60.6 %). Once every joint is in
+    # view, the start's own solve labels them right and the subject starts over from it.
+    "a-start-shifted-along-hidden-joints-is-redone-on-a-complete-view": (
+        "btk_pig_motion_flatfoot_full", "occlusion", 104, 8.0, 60.0, 0.85),
 }  # fmt: skip
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -347,7 +348,6 @@ def test_a_frame_without_markers_holds_the_subject_as_predicted() -> None:
     """Every marker occluded for a few frames (or datagrams cut before their markers): the
     subject stays, its joints reported predicted where they were, and labels are right again on
     the first frame with markers. (Before, such a frame raised inside update(): no subject.)"""
-    from dataclasses import replace
 
     items, rate = source_items("synth:walk", seconds=3.0, seed=1)
     tracker = RobustTracker(S19, rate_hz=rate)
@@ -384,3 +384,99 @@ def test_a_marker_is_at_the_child_end_of_a_predicted_bone_only_near_that_end() -
     # near the child's prediction, but not far from the joint's (the two predicted too close)
     assert not at_child_end(np.array([0.0, 0.0, -160.0]), np.array([0.0, 0.0, -80.0]),
                             child, 200.0)  # fmt: skip
+
+
+def _tracked_walk() -> tuple[RobustTracker, FrameInput, np.ndarray]:
+    """A tracker 60 frames into the synthetic walk (every joint right), the next frame, and
+    its labeling."""
+    items, rate = source_items("synth:walk", seconds=2.0, seed=1)
+    tracker = RobustTracker(S19, rate_hz=rate)
+    for it in items[:60]:
+        tracker.update(it.inputs)
+    frame = items[60].inputs
+    midx = tracker.update(frame).subjects[0].marker_index.copy()
+    assert np.all(midx[1:] >= 0)
+    return tracker, frame, midx
+
+
+def _second_look(tracker: RobustTracker, frame: FrameInput, midx: np.ndarray):  # type: ignore[no-untyped-def]
+    subj = next(iter(tracker._subjects.values()))
+    markers = np.asarray(frame.markers, dtype=np.float64)
+    return tracker._second_look(subj, midx, markers, np.asarray(frame.marker_ids),
+                                np.ones(markers.shape[0], np.bool_), frame.body_positions[0],
+                                frame.body_rotations[0], tracker._t_prev)  # fmt: skip
+
+
+def test_a_start_shifted_along_hidden_joints_is_relabeled_once_the_view_is_complete() -> None:
+    """After a start that saw part of the body, tracking's labeling shifted by one joint from
+    the left pelvis to the right hand (PiG motion's wrong start: the right pelvis' marker as
+    the left pelvis, the right wrist's as the right pelvis, the hand's as the wrist, the left
+    pelvis' own unlabeled) is replaced by the start's own labeling of the complete view, once
+    that came out the same for ``commit_frames`` frames; not where the state-free solve has
+    confirmed a marker the shift gave away."""
+    tracker, frame, midx = _tracked_walk()
+    subj = next(iter(tracker._subjects.values()))
+    chain = [S19.joints.index(j) for j in ("l_pelvis", "r_pelvis", "r_wrist", "r_hand")]
+    shifted = midx.copy()
+    shifted[chain[:-1]] = midx[chain[1:]]
+    shifted[chain[-1]] = -1
+    subj.partial_start = True
+    looks = [_second_look(tracker, frame, shifted) for _ in range(tracker.params.commit_frames)]
+    assert all(x is None for x in looks[:-1])
+    assert looks[-1] is not None
+    assert np.array_equal(looks[-1][1:], midx[1:])
+    assert subj.partial_start
+    subj.second_n = 0
+    pelvis = chain[1]  # holds the wrist's marker, under an id confirmed for lost_after_s
+    subj.lost_id[pelvis] = frame.marker_ids[shifted[pelvis]]
+    subj.agree_n[pelvis] = int(tracker.params.lost_after_s * tracker.rate)
+    looks = [_second_look(tracker, frame, shifted) for _ in range(tracker.params.commit_frames)]
+    assert looks[-1] is None
+
+
+def test_a_shift_at_a_limb_end_is_left_to_tracking() -> None:
+    """A hand's marker on the wrist, the hand empty: under the prior the two fit about as well
+    (the margin is not met), and the check goes on."""
+    tracker, frame, midx = _tracked_walk()
+    subj = next(iter(tracker._subjects.values()))
+    wrist, hand = S19.joints.index("r_wrist"), S19.joints.index("r_hand")
+    shifted = midx.copy()
+    shifted[wrist], shifted[hand] = midx[hand], -1
+    subj.partial_start = True
+    looks = [_second_look(tracker, frame, shifted) for _ in range(tracker.params.commit_frames)]
+    assert all(x is None for x in looks)
+    assert subj.partial_start
+
+
+def test_a_partial_start_that_a_complete_view_confirms_stands() -> None:
+    """The hand hidden, the rest labeled right: the start's labeling of the frame agrees on
+    every joint tracking sees, and the check ends; tracking seeing every joint ends it too."""
+    tracker, frame, midx = _tracked_walk()
+    subj = next(iter(tracker._subjects.values()))
+    hidden = midx.copy()
+    hidden[S19.joints.index("r_hand")] = -1
+    subj.partial_start = True
+    assert _second_look(tracker, frame, hidden) is None
+    assert not subj.partial_start
+    subj.partial_start = True
+    assert _second_look(tracker, frame, midx) is None
+    assert not subj.partial_start
+
+
+def test_a_partial_start_is_checked_and_a_complete_one_is_not() -> None:
+    """The start labeling of a frame with the right hand's marker removed leaves the check on;
+    one of the whole body does not."""
+    items, rate = source_items("synth:walk", seconds=1.0, seed=1)
+    hand = S19.joints.index("r_hand")
+    for drop, partial in ((False, False), (True, True)):
+        tracker = RobustTracker(S19, rate_hz=rate)
+        for it in items[:10]:
+            inputs = it.inputs
+            if drop:
+                keep = np.array([it.truth.labels.get(int(i)) != S19.joints[hand]
+                                 for i in inputs.marker_ids])  # fmt: skip
+                inputs = replace(inputs, markers=inputs.markers[keep],
+                                 marker_ids=inputs.marker_ids[keep])  # fmt: skip
+            res = tracker.update(inputs)
+        assert res.subjects[0].state == SubjectState.TRACKING
+        assert next(iter(tracker._subjects.values())).partial_start is partial
