@@ -13,9 +13,10 @@ Theory of operation, per frame:
    see and fits the skeleton clearly better for ``commit_frames`` frames in a row, it is adopted
    (a re-identification; counted). A subject with nothing seen for ``lost_after_s`` starts over.
 4. An uncommitted subject commits once its state-free labeling sees the torso and most joints,
-   has symmetric left/right bones and stayed the same for ``commit_frames`` frames. After a
-   start that saw part of the body, the start's own solve looks again at fuller frames, and a
-   complete labeling that fits clearly better starts the subject over (:meth:`_second_look`).
+   has symmetric left/right bones and stayed the same for ``commit_frames`` frames. For
+   ``learn_window_s`` after an upright start, the start's own solve looks again at later
+   frames, and a complete labeling that fits clearly better starts the subject over
+   (:meth:`_second_look`).
 5. The motion model and the bone lengths learn from the labeled markers; occluded joints are
    reported ``predicted`` with their bone lengths kept.
 """
@@ -177,10 +178,10 @@ class _Subject:
     mirror_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
     stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
-    # The start saw part of the body: its labeling is checked against the start's own solve
-    # on fuller frames (:meth:`_second_look`) until tracking sees every joint or they agree;
-    # the ids of the last differing complete labeling, and the frames in a row it came out
-    partial_start: bool = False
+    # An upright start's labeling is checked against the start's own solve on later frames
+    # (:meth:`_second_look`) for ``learn_window_s`` or until the two agree; the ids of the last
+    # differing complete labeling, and the frames in a row it came out
+    check_start: bool = False
     second_ids: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     second_n: int = 0
 
@@ -851,7 +852,7 @@ class RobustTracker:
         reinit = 0
         if subj.start_ids.shape[0] and t - subj.commit_t <= p.lost_after_s:
             self._forget_vanished_start(subj, ids[available])
-        if subj.partial_start and not subj.coasting:
+        if subj.check_start and not subj.coasting:
             second = self._second_look(subj, midx, markers, ids, available, head_pos, head_rot,
                                        t)  # fmt: skip
             if second is not None:
@@ -1042,10 +1043,11 @@ class RobustTracker:
         head_rot: FloatArray,
         t: float,
     ) -> IntArray | None:
-        """After a start that saw part of the body: the start's own labeling of this frame,
-        where it sees every joint, differs from tracking's, came out the same for
+        """Within ``learn_window_s`` of an upright start: the start's own labeling of this
+        frame, where it sees every joint, differs from tracking's, came out the same for
         ``commit_frames`` frames and fits the joints tracking sees clearly better (by
-        ``reid_margin``, under the anthropometric prior); else None.
+        ``reid_margin``, under the anthropometric prior); else None. It looks on frames with
+        a marker tracking leaves unlabeled.
 
         With joints hidden, the prior fits the markers of a limb or the trunk shifted by one
         joint as well as the right labeling (a hidden joint costs its neighbours' dangles, a
@@ -1053,26 +1055,27 @@ class RobustTracker:
         motion at 60 Hz, the left pelvis, a wrist, an ankle and a foot hidden at the start,
         the right pelvis' marker started as the left pelvis, the right wrist's as the right
         pelvis and the right hand's as the wrist; the left pelvis' own marker, back at 0.6 s,
-        stayed unlabeled for 2 s (60.6 %). Once every joint is in view the prior decides.
-        Tracking that sees every joint ends the check, as does a complete start labeling the
-        same as tracking's, or ``learn_window_s`` since the commit (each look is a start
-        solve, 1-22 ms). Only markers tracking leaves unlabeled fill its empty joints; the
-        gain on the joints it sees is what counts, or a spare filling a hidden joint would
-        shift a limb. Nor may it give an occluded joint a marker in view beside its own, or
-        move a marker the state-free solve has confirmed for ``lost_after_s`` (the
-        re-identification's rules).
+        stayed unlabeled for 2 s (60.6 %). Once every joint is in view the prior decides. A
+        start that saw every joint can be wrong too, with a spare taken for a joint: PiG
+        motion both 100 Hz seed 105, the left knee on a thigh marker and the left ankle and
+        foot swapped, the knee's own marker unlabeled for 2.6 s (80.0 -> 98.6 %). A complete
+        start labeling that agrees with tracking's on the joints tracking sees ends the check
+        (each look is a start solve, 1-15 ms). The gain on the joints tracking sees is what
+        counts, or a spare filling a hidden joint would shift a limb. Nor may it give an
+        occluded joint a marker in view beside its own, or move a marker the state-free solve
+        has confirmed for ``lost_after_s`` (the re-identification's rules).
         """
         nj = self.topo.n_joints
         p = self.params
         seen = midx >= 0
         seen[0] = False
-        if seen[1:].all() or t - subj.commit_t > p.learn_window_s:
-            subj.partial_start = False
+        if t - subj.commit_t > p.learn_window_s:
+            subj.check_start = False
             return None
         spare = available.copy()
         spare[midx[seen]] = False
         if not spare.any() or np.count_nonzero(available) < nj - 1:
-            return None  # no marker to fill an empty joint with
+            return None  # every marker labeled, or too few for every joint
         base = free.body_frame(head_pos, head_rot, self.skeleton.head_axes, markers, available,
                                self._reach_max)  # fmt: skip
         if base[2, 2] < UPRIGHT_COS:
@@ -1092,7 +1095,7 @@ class RobustTracker:
         lab_ids = ids[lab]
         lab_ids[0] = -1
         if np.array_equal(lab[seen], midx[seen]):
-            subj.partial_start = False  # a complete view agrees: the start stands
+            subj.check_start = False  # a complete view agrees: the start stands
             return None
         if subj.second_n and np.array_equal(subj.second_ids, lab_ids):
             subj.second_n += 1
@@ -1376,7 +1379,7 @@ class RobustTracker:
         subj.start_ids = np.where(midx >= 0, ids[np.maximum(midx, 0)], -1)
         subj.start_ids[0] = -1
         subj.commit_t = t
-        subj.partial_start = not subj.lying and not bool(np.all(seen))
+        subj.check_start = not subj.lying
         if prob is not None:
             rivals = self._start_rivals(prob, midx)
             subj.rivals = {int(ids[i]): b for i, b in rivals.items()}

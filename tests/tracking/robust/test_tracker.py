@@ -420,12 +420,12 @@ def test_a_start_shifted_along_hidden_joints_is_relabeled_once_the_view_is_compl
     shifted = midx.copy()
     shifted[chain[:-1]] = midx[chain[1:]]
     shifted[chain[-1]] = -1
-    subj.partial_start = True
+    subj.check_start = True
     looks = [_second_look(tracker, frame, shifted) for _ in range(tracker.params.commit_frames)]
     assert all(x is None for x in looks[:-1])
     assert looks[-1] is not None
     assert np.array_equal(looks[-1][1:], midx[1:])
-    assert subj.partial_start
+    assert subj.check_start
     subj.second_n = 0
     pelvis = chain[1]  # holds the wrist's marker, under an id confirmed for lost_after_s
     subj.lost_id[pelvis] = frame.marker_ids[shifted[pelvis]]
@@ -442,41 +442,36 @@ def test_a_shift_at_a_limb_end_is_left_to_tracking() -> None:
     wrist, hand = S19.joints.index("r_wrist"), S19.joints.index("r_hand")
     shifted = midx.copy()
     shifted[wrist], shifted[hand] = midx[hand], -1
-    subj.partial_start = True
+    subj.check_start = True
     looks = [_second_look(tracker, frame, shifted) for _ in range(tracker.params.commit_frames)]
     assert all(x is None for x in looks)
-    assert subj.partial_start
+    assert subj.check_start
 
 
-def test_a_partial_start_that_a_complete_view_confirms_stands() -> None:
-    """The hand hidden, the rest labeled right: the start's labeling of the frame agrees on
-    every joint tracking sees, and the check ends; tracking seeing every joint ends it too."""
+def test_a_start_that_a_complete_view_confirms_stands() -> None:
+    """The hand hidden, its marker unlabeled, the rest labeled right: the start's labeling of
+    the frame agrees on every joint tracking sees, and the check ends. Every marker labeled:
+    nothing to look at, and the check goes on."""
     tracker, frame, midx = _tracked_walk()
     subj = next(iter(tracker._subjects.values()))
+    subj.check_start = True
+    assert _second_look(tracker, frame, midx) is None
+    assert subj.check_start
     hidden = midx.copy()
     hidden[S19.joints.index("r_hand")] = -1
-    subj.partial_start = True
     assert _second_look(tracker, frame, hidden) is None
-    assert not subj.partial_start
-    subj.partial_start = True
-    assert _second_look(tracker, frame, midx) is None
-    assert not subj.partial_start
+    assert not subj.check_start
 
 
-def test_a_partial_start_is_checked_and_a_complete_one_is_not() -> None:
-    """The start labeling of a frame with the right hand's marker removed leaves the check on;
-    one of the whole body does not."""
-    items, rate = source_items("synth:walk", seconds=1.0, seed=1)
-    hand = S19.joints.index("r_hand")
-    for drop, partial in ((False, False), (True, True)):
-        tracker = RobustTracker(S19, rate_hz=rate)
-        for it in items[:10]:
-            inputs = it.inputs
-            if drop:
-                keep = np.array([it.truth.labels.get(int(i)) != S19.joints[hand]
-                                 for i in inputs.marker_ids])  # fmt: skip
-                inputs = replace(inputs, markers=inputs.markers[keep],
-                                 marker_ids=inputs.marker_ids[keep])  # fmt: skip
-            res = tracker.update(inputs)
-        assert res.subjects[0].state == SubjectState.TRACKING
-        assert next(iter(tracker._subjects.values())).partial_start is partial
+def test_an_upright_start_is_checked_for_the_learning_window() -> None:
+    """The check starts with the commit and ends ``learn_window_s`` later."""
+    items, rate = source_items("synth:walk", seconds=3.0, seed=1)
+    tracker = RobustTracker(S19, rate_hz=rate)
+    checked = []
+    for it in items:
+        tracker.update(it.inputs)
+        subj = next(iter(tracker._subjects.values()))
+        checked.append(subj.committed and subj.check_start)
+    first = checked.index(True)
+    assert all(checked[first : first + int(tracker.params.learn_window_s * rate)])
+    assert not checked[-1]
