@@ -525,10 +525,12 @@ class RobustTracker:
         )
 
     def _restart(self, subj: _Subject) -> _Subject:
-        """Start a lost subject over (state-free), keeping what it learned about the body."""
+        """Start a lost subject over (state-free), keeping what it learned about the body and
+        its head body's last pose."""
         fresh = self._new_subject(subj.body_id)
         fresh.last_present = subj.last_present
         fresh.anchor_t = subj.anchor_t
+        fresh.head_rot = subj.head_rot
         fresh.pose = subj.pose
         self._subjects[subj.body_id] = fresh
         self._restarts += 1
@@ -573,9 +575,8 @@ class RobustTracker:
                                self._reach_max)  # fmt: skip
         if base[2, 2] >= UPRIGHT_COS:
             subj.start_frame = yaw
-            upright = self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw,
-                                            head_dir)  # fmt: skip
-            return self._by_twin_limbs(upright, markers)
+            return self._upright_start_problem(subj, markers, available, head_pos, head_rot, yaw,
+                                               head_dir)  # fmt: skip
         subj.lying = True
         first = self._free_problem_in(subj, markers, available, head_pos, head_rot, base,
                                       head_dir)  # fmt: skip
@@ -596,6 +597,23 @@ class RobustTracker:
         subj.start_frame = frame
         return self._free_problem_in(subj, markers, available, head_pos, head_rot, frame,
                                      self._bone_dir @ frame.T)  # fmt: skip
+
+    def _upright_start_problem(
+        self,
+        subj: _Subject,
+        markers: FloatArray,
+        available: BoolArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+        yaw: FloatArray,
+        head_dir: FloatArray,
+    ) -> Problem:
+        """The upright start's problem (the mean pose in the head's ``yaw`` frame, the
+        anthropometric ranges, limbs with a hidden joint at their twin's lengths), for a
+        committed subject too (:meth:`_second_look`)."""
+        prob = self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw, head_dir,
+                                     learned=False)  # fmt: skip
+        return self._by_twin_limbs(prob, markers)
 
     def _by_twin_limbs(self, prob: Problem, markers: FloatArray) -> Problem:
         """A start problem whose limbs with a hidden joint take their twin limb's lengths.
@@ -857,7 +875,6 @@ class RobustTracker:
                                        t)  # fmt: skip
             if second is not None:
                 fresh = self._restart(subj)
-                fresh.head_rot, fresh.anchor_state = subj.head_rot, subj.anchor_state
                 return self._start(fresh, second, markers, ids, head_pos, head_rot, t, 0.0), 1
         # Re-identification: the state-free labeling, compared on joints both labelings see.
         # Only markers some chain could reach from this head take part (others' people).
@@ -1080,11 +1097,9 @@ class RobustTracker:
                                self._reach_max)  # fmt: skip
         if base[2, 2] < UPRIGHT_COS:
             return None  # the start problem of a person lying is posed along the trunk
-        yaw = free.yaw_frame(head_rot, self.skeleton.head_axes)
         head_dir = self._bone_dir @ (head_rot @ self.skeleton.head_axes.T).T
-        prob = self._free_problem_in(subj, markers, available, head_pos, head_rot, yaw, head_dir,
-                                     learned=False)  # fmt: skip
-        prob = self._by_twin_limbs(prob, markers)
+        prob = self._upright_start_problem(subj, markers, available, head_pos, head_rot,
+                                           self._yaw(head_rot), head_dir)  # fmt: skip
         slots, _ = solve_exclusive(self.topo, prob, p.chirality_cost, p.pair_cap, p.start_depth)
         lab = assigned_markers(prob, slots)
         lab = free.prune_implausible(lab, markers, head_pos, self.topo, self._bone_ref, p)
