@@ -22,6 +22,14 @@ older marker (PiG motion: the wrist hidden at the start, the hand hidden next; t
 marker came back first and the hand took it, then the hand's came back and the wrist took it,
 and the arm stayed folded for 1.8 s). A wrong parent (the elbow on the other wrist's marker)
 folds a right arm, and is not confirmed.
+
+An ankle and foot swapped fold the leg no more than a real foot does (in the six captures a
+swapped ankle bends as little as 83 degrees, a true one up to 117), but they point the foot
+backwards. A standing person's foot points forward, within 60 degrees of where the mean pose
+points it (its bone direction turned with the head: the cosine is 0.52 or more on every frame
+of the PiG and HDM05 captures), and turns back only for a kick or a step (CMU 85, standing: at
+most 0.4 s at a time). A foot pointing back against that direction for ``lost_after_s`` with
+the same two markers, the subject upright, is an ankle / foot swap (:func:`reversed_ends`).
 """
 
 from __future__ import annotations
@@ -111,6 +119,43 @@ def folded_swaps(
             swapped = np.linalg.norm(markers[d] - markers[a])
             ok = abs(swapped - expected[k]) < abs(now - expected[k])
         if persisted(ok, count, held, k, ids[b] if ok else -1, ids[d] if ok else -1, frames):
+            out[n] = k
+            n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True)
+def reversed_ends(
+    midx: IntArray,
+    markers: FloatArray,
+    ids: IntArray,
+    ends: IntArray,
+    parents: IntArray,
+    dirs: FloatArray,
+    upright: bool,
+    count: IntArray,
+    held: IntArray,
+    frames: int,
+) -> IntArray:
+    """Indices into ``ends`` (the feet) whose marker and their parent's to swap this frame: the
+    bone into the end pointing against ``dirs`` (E, 3), its mean-pose direction turned with the
+    head, while the subject stands (``upright``), for ``frames`` frames with the same two ids.
+
+    midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
+    count (E,) and held (E, 2), updated in place: frames the end has pointed back in a row and
+    the ids (parent's, end's) it did so with.
+    """
+    out = np.empty(ends.shape[0], np.int64)
+    n = 0
+    for k in range(ends.shape[0]):
+        a, b = midx[parents[ends[k]]], midx[ends[k]]
+        ok = upright and a >= 0 and b >= 0
+        if ok:
+            s = 0.0
+            for c in range(3):
+                s += (markers[b, c] - markers[a, c]) * dirs[k, c]
+            ok = s < 0.0
+        if persisted(ok, count, held, k, ids[a] if ok else -1, ids[b] if ok else -1, frames):
             out[n] = k
             n += 1
     return out[:n]

@@ -133,6 +133,7 @@ def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArra
     """
     tp = np.asarray(skeleton.tpose, dtype=np.float64)
     height = float(np.sum(bone[_path(topo, _lowest(tp))])) / max(tp[0, 1] - tp[_lowest(tp), 1], 0.1)
+    feet = forward_ends(skeleton, topo)
     out = np.zeros((topo.n_joints, 3))
     for j in range(1, topo.n_joints):
         p = int(topo.parents[j])
@@ -140,10 +141,21 @@ def mean_pose(skeleton: Skeleton, topo: Topology, bone: FloatArray) -> FloatArra
             lateral = (tp[j, 0] - tp[0, 0]) * height
             drop = -np.sqrt(max(bone[j] ** 2 - lateral**2, (0.3 * bone[j]) ** 2))
             out[j] = (lateral, TORSO_FORWARD_FRACTION * bone[j], drop)
-        elif topo.child_start[j] == topo.child_start[j + 1] and tp[j, 1] < 0.1:
+        elif feet[j]:
             out[j] = out[p] + (0.0, 0.8 * bone[j], -0.6 * bone[j])
         else:
             out[j] = out[p] + (0.0, 0.0, -bone[j])
+    return out
+
+
+def forward_ends(skeleton: Skeleton, topo: Topology) -> BoolArray:
+    """(J,) the feet: limb ends at the floor in the T-pose (below a tenth of the stature), whose
+    bone points forward in the mean pose (:func:`mean_pose`); the other limbs hang."""
+    tp = np.asarray(skeleton.tpose, dtype=np.float64)
+    out = np.zeros(topo.n_joints, np.bool_)
+    for j in range(1, topo.n_joints):
+        out[j] = (topo.parents[j] > 0 and topo.child_start[j] == topo.child_start[j + 1]
+                  and tp[j, 1] < 0.1)  # fmt: skip
     return out
 
 

@@ -67,7 +67,7 @@ from service.tracking.robust.flexion import (
     limb_root_bones,
     trunk_frame,
 )
-from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.robust.folds import fold_pairs, folded_swaps, reversed_ends
 from service.tracking.robust.params import DEFAULT_RATE_HZ, Params
 from service.tracking.robust.prediction import MotionModel
 from service.tracking.robust.reid import (
@@ -176,6 +176,8 @@ class _Subject:
     fold_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     mirror_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     mirror_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    reverse_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # per foot
+    reverse_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
     stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
     # An upright start's labeling is checked against the start's own solve on later frames
@@ -256,6 +258,11 @@ class RobustTracker:
         self._fold_parent = np.zeros(self.topo.n_joints, np.bool_)
         self._fold_parent[self._fold_from] = True
         self._head_child = par == 0
+        self._feet = np.flatnonzero(free.forward_ends(skeleton, self.topo)).astype(np.int64)
+        root = self._feet.copy()  # each foot's torso joint: how upright the subject stands
+        while root.shape[0] and np.any(par[root] > 0):
+            root = np.where(par[root] > 0, par[root], root)
+        self._feet_root = root
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -521,6 +528,8 @@ class RobustTracker:
             fold_ids=np.full((self._fold_joint.shape[0], 2), -1, np.int64),
             mirror_count=np.zeros(self.topo.chir_left.shape[0], np.int64),
             mirror_ids=np.full((self.topo.chir_left.shape[0], 2), -1, np.int64),
+            reverse_count=np.zeros(self._feet.shape[0], np.int64),
+            reverse_ids=np.full((self._feet.shape[0], 2), -1, np.int64),
             stale=np.zeros(nj, np.bool_),
         )
 
@@ -997,6 +1006,8 @@ class RobustTracker:
             reinit = max(reinit, unfolded)
         midx, unmirrored = self._unmirror(subj, midx, markers, ids, axis)
         reinit = max(reinit, unmirrored)
+        midx, unreversed = self._unreverse(subj, midx, markers, ids, head_pos, head_rot)
+        reinit = max(reinit, unreversed)
         if subj.coasting:
             carried = self._head_from_trunk(subj, midx, markers, t)
             if carried is not None:
@@ -1178,6 +1189,42 @@ class RobustTracker:
         if not swap.shape[0]:
             return midx, 0
         return self._swapped(subj, midx, tp.chir_left[swap], tp.chir_right[swap]), 1
+
+    def _unreverse(
+        self,
+        subj: _Subject,
+        midx: IntArray,
+        markers: FloatArray,
+        ids: IntArray,
+        head_pos: FloatArray,
+        head_rot: FloatArray,
+    ) -> tuple[IntArray, int]:
+        """A foot pointing back for ``lost_after_s`` while the subject stands: its marker and
+        its ankle's swapped (:func:`folds.reversed_ends`), what the swap taught forgotten.
+
+        A start with an ankle hidden gives the ankle the foot's marker (a hidden joint in
+        mid-chain costs its two bones' dangles, a missing limb end one); when the ankle's own
+        marker comes back the foot takes it, and the lengths the start taught fit the swap:
+        PiG motion occlusion 60 Hz seed 126, swapped from 0.4 s to the end (84.4 %). Upright:
+        the trunk (head over the feet's torso joints) nearer vertical than horizontal, as the
+        mean pose's directions assume; a person lying or rolling is left alone.
+        """
+        if not self._feet.shape[0]:
+            return midx, 0
+        roots = midx[self._feet_root]
+        roots = roots[roots >= 0]
+        upright = False
+        if roots.shape[0]:
+            up = head_pos - markers[roots].mean(axis=0)
+            upright = bool(up[2] >= UPRIGHT_COS * math.sqrt(float(up @ up)))
+        dirs = self._bone_dir[self._feet] @ (head_rot @ self.skeleton.head_axes.T).T
+        frames = max(1, math.ceil(self.params.lost_after_s * self.rate))
+        swap = reversed_ends(midx, markers, ids, self._feet, self.topo.parents, dirs, upright,
+                             subj.reverse_count, subj.reverse_ids, frames)  # fmt: skip
+        if not swap.shape[0]:
+            return midx, 0
+        feet = self._feet[swap]
+        return self._swapped(subj, midx, self.topo.parents[feet], feet), 1
 
     def _swapped(self, subj: _Subject, midx: IntArray, a: IntArray, b: IntArray) -> IntArray:
         """``midx`` with the markers of the joints ``a[i]`` and ``b[i]`` swapped; what the

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.tracking.robust.folds import fold_pairs, folded_swaps
+from service.tracking.robust.folds import fold_pairs, folded_swaps, reversed_ends
 from service.tracking.robust.reid import free_adoptions
 from service.tracking.skeleton import load_skeleton
 
@@ -149,3 +149,68 @@ def test_no_anchor_on_a_marker_a_joint_holds_or_for_a_seen_parent() -> None:
     assert anchor_parents(seen, free_).tolist() == seen.tolist()
     none = np.full(4, -1, np.int64)
     assert anchor_parents(held, none).tolist() == held.tolist()
+
+
+# head, knee, ankle, foot: one leg; the foot's mean-pose bone points forward (+y) and down
+LEG = np.array([-1, 0, 1, 2], np.int64)
+FEET = np.array([3], np.int64)
+FORWARD = np.array([[0.0, 0.8, -0.6]])
+
+
+def _leg() -> np.ndarray:
+    """Markers of knee, ankle (400 mm below it) and toe (130 mm forward of the ankle), mm."""
+    return np.array([[0.0, 0.0, 500.0], [0.0, 0.0, 100.0], [0.0, 130.0, 60.0]])
+
+
+class _Feet:
+    """reversed_ends called frame after frame with its counters, like the tracker does."""
+
+    def __init__(self, frames: int = 4) -> None:
+        self.count = np.zeros(1, np.int64)
+        self.held = np.full((1, 2), -1, np.int64)
+        self.frames = frames
+
+    def step(self, midx: list[int], markers: np.ndarray, upright: bool = True,
+             ids: list[int] | None = None) -> list[int]:  # fmt: skip
+        out = reversed_ends(
+            np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12], np.int64), FEET,
+            LEG, FORWARD, upright, self.count, self.held, self.frames,
+        )  # fmt: skip
+        return list(out.tolist())
+
+
+def test_an_ankle_and_foot_swapped_are_swapped_back_after_the_frames() -> None:
+    run, leg = _Feet(), _leg()
+    swapped = [-1, 0, 2, 1]  # the ankle on the toe marker, the foot on the ankle's
+    assert [run.step(swapped, leg) for _ in range(4)] == [[], [], [], [0]]
+    assert run.count.tolist() == [0]  # and counting starts over
+
+
+def test_a_foot_pointing_forward_is_left_alone() -> None:
+    run, leg = _Feet(), _leg()
+    for _ in range(8):
+        assert run.step([-1, 0, 1, 2], leg) == []
+    # pointing sideways (cosine 0 with the mean pose's direction) is no reversal either
+    side = leg.copy()
+    side[2] = (130.0, 0.0, 100.0)
+    for _ in range(8):
+        assert run.step([-1, 0, 1, 2], side) == []
+
+
+def test_a_foot_back_for_fewer_frames_or_with_other_markers_is_left_alone() -> None:
+    run, leg = _Feet(), _leg()
+    swapped = [-1, 0, 2, 1]
+    for _ in range(3):  # a step back, then forward again: the count starts over
+        assert run.step(swapped, leg) == []
+    assert run.step([-1, 0, 1, 2], leg) == []
+    assert run.step(swapped, leg) == []
+    assert run.step(swapped, leg, ids=[10, 11, 99]) == []  # another marker: over again
+    assert [run.step(swapped, leg, ids=[10, 11, 99]) for _ in range(3)] == [[], [], [0]]
+
+
+def test_no_swap_unless_upright_or_with_a_joint_unseen() -> None:
+    run, leg = _Feet(), _leg()
+    for _ in range(8):
+        assert run.step([-1, 0, 2, 1], leg, upright=False) == []
+    for _ in range(8):
+        assert run.step([-1, 0, -1, 1], leg) == []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -475,3 +476,49 @@ def test_an_upright_start_is_checked_for_the_learning_window() -> None:
     first = checked.index(True)
     assert all(checked[first : first + int(tracker.params.learn_window_s * rate)])
     assert not checked[-1]
+
+
+def _unreverse(tracker: RobustTracker, frame: FrameInput, midx: np.ndarray):  # type: ignore[no-untyped-def]
+    subj = next(iter(tracker._subjects.values()))
+    markers = np.asarray(frame.markers, dtype=np.float64)
+    return tracker._unreverse(subj, midx, markers, np.asarray(frame.marker_ids),
+                              frame.body_positions[0], frame.body_rotations[0])  # fmt: skip
+
+
+def test_an_ankle_and_foot_swapped_while_standing_are_swapped_back_after_lost_after_s() -> None:
+    """The right foot's marker on the ankle and the ankle's on the foot (a start with the ankle
+    hidden): the foot points back, and after ``lost_after_s`` of that the two are swapped back
+    and the lengths the swap taught forgotten. The feet are the only joints checked."""
+    tracker, frame, midx = _tracked_walk()
+    subj = next(iter(tracker._subjects.values()))
+    assert [S19.joints[j] for j in tracker._feet] == ["l_foot", "r_foot"]
+    ankle, foot = S19.joints.index("r_ankle"), S19.joints.index("r_foot")
+    swapped = midx.copy()
+    swapped[ankle], swapped[foot] = midx[foot], midx[ankle]
+    frames = math.ceil(tracker.params.lost_after_s * tracker.rate)
+    for _ in range(frames - 1):
+        out, n = _unreverse(tracker, frame, swapped)
+        assert n == 0
+        assert np.array_equal(out, swapped)
+    assert np.array_equal(_unreverse(tracker, frame, midx)[0], midx)  # forward: nothing to do
+    for _ in range(frames - 1):
+        assert _unreverse(tracker, frame, swapped)[1] == 0  # the count started over
+    out, n = _unreverse(tracker, frame, swapped)
+    assert n == 1
+    assert np.array_equal(out, midx)
+    assert subj.bones.count[[ankle, foot]].tolist() == [0, 0]
+
+
+def test_a_foot_pointing_back_while_lying_is_left_alone() -> None:
+    """The same swap with the whole scene turned 90 degrees about the room's x axis (the person
+    lying): the mean pose's directions do not hold, and nothing is swapped."""
+    tracker, frame, midx = _tracked_walk()
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    lying = replace(frame, markers=np.asarray(frame.markers) @ turn.T,
+                    body_positions=np.asarray(frame.body_positions) @ turn.T,
+                    body_rotations=turn @ np.asarray(frame.body_rotations))  # fmt: skip
+    ankle, foot = S19.joints.index("r_ankle"), S19.joints.index("r_foot")
+    swapped = midx.copy()
+    swapped[ankle], swapped[foot] = midx[foot], midx[ankle]
+    for _ in range(math.ceil(tracker.params.lost_after_s * tracker.rate) + 2):
+        assert _unreverse(tracker, lying, swapped)[1] == 0
