@@ -130,21 +130,41 @@ def reversed_ends(
     markers: FloatArray,
     ids: IntArray,
     ends: IntArray,
+    roots: IntArray,
     parents: IntArray,
-    dirs: FloatArray,
-    upright: bool,
+    pose_dir: FloatArray,
+    head_pos: FloatArray,
+    head_rot: FloatArray,
+    head_axes: FloatArray,
+    upright_cos: float,
     count: IntArray,
     held: IntArray,
     frames: int,
 ) -> IntArray:
     """Indices into ``ends`` (the feet) whose marker and their parent's to swap this frame: the
-    bone into the end pointing against ``dirs`` (E, 3), its mean-pose direction turned with the
-    head, while the subject stands (``upright``), for ``frames`` frames with the same two ids.
+    bone into the end pointing against its mean-pose direction ``pose_dir`` (E, 3, in the
+    head's axes) turned with the head, while the subject stands, for ``frames`` frames with the
+    same two ids. Standing: the head over the markers of the ends' torso joints ``roots`` (E,)
+    nearer vertical than ``upright_cos``.
 
     midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
-    count (E,) and held (E, 2), updated in place: frames the end has pointed back in a row and
-    the ids (parent's, end's) it did so with.
+    head_pos (3,) mm, head_rot (3, 3) and head_axes (3, 3) as in :func:`heading_prior`; count
+    (E,) and held (E, 2), updated in place: frames the end has pointed back in a row and the
+    ids (parent's, end's) it did so with.
     """
+    up = np.zeros(3)
+    n_root = 0
+    for k in range(roots.shape[0]):
+        m = midx[roots[k]]
+        if m >= 0:
+            for c in range(3):
+                up[c] += markers[m, c]
+            n_root += 1
+    upright = False
+    if n_root:
+        for c in range(3):
+            up[c] = head_pos[c] - up[c] / n_root
+        upright = up[2] >= upright_cos * math.sqrt(up[0] * up[0] + up[1] * up[1] + up[2] * up[2])
     out = np.empty(ends.shape[0], np.int64)
     n = 0
     for k in range(ends.shape[0]):
@@ -153,7 +173,11 @@ def reversed_ends(
         if ok:
             s = 0.0
             for c in range(3):
-                s += (markers[b, c] - markers[a, c]) * dirs[k, c]
+                d = 0.0  # the mean-pose direction in room coordinates: (R A^T) pose_dir
+                for q in range(3):
+                    for w in range(3):
+                        d += head_rot[c, q] * head_axes[w, q] * pose_dir[k, w]
+                s += (markers[b, c] - markers[a, c]) * d
             ok = s < 0.0
         if persisted(ok, count, held, k, ids[a] if ok else -1, ids[b] if ok else -1, frames):
             out[n] = k

@@ -263,6 +263,7 @@ class RobustTracker:
         while root.shape[0] and np.any(par[root] > 0):
             root = np.where(par[root] > 0, par[root], root)
         self._feet_root = root
+        self._feet_dir = np.ascontiguousarray(self._bone_dir[self._feet])
         self.reset()
 
     # -- public -------------------------------------------------------------------------------
@@ -1211,16 +1212,10 @@ class RobustTracker:
         """
         if not self._feet.shape[0]:
             return midx, 0
-        roots = midx[self._feet_root]
-        roots = roots[roots >= 0]
-        upright = False
-        if roots.shape[0]:
-            up = head_pos - markers[roots].mean(axis=0)
-            upright = bool(up[2] >= UPRIGHT_COS * math.sqrt(float(up @ up)))
-        dirs = self._bone_dir[self._feet] @ (head_rot @ self.skeleton.head_axes.T).T
         frames = max(1, math.ceil(self.params.lost_after_s * self.rate))
-        swap = reversed_ends(midx, markers, ids, self._feet, self.topo.parents, dirs, upright,
-                             subj.reverse_count, subj.reverse_ids, frames)  # fmt: skip
+        swap = reversed_ends(midx, markers, ids, self._feet, self._feet_root, self.topo.parents,
+                             self._feet_dir, head_pos, head_rot, self.skeleton.head_axes,
+                             UPRIGHT_COS, subj.reverse_count, subj.reverse_ids, frames)  # fmt: skip
         if not swap.shape[0]:
             return midx, 0
         feet = self._feet[swap]

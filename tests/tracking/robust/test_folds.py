@@ -151,15 +151,20 @@ def test_no_anchor_on_a_marker_a_joint_holds_or_for_a_seen_parent() -> None:
     assert anchor_parents(held, none).tolist() == held.tolist()
 
 
-# head, knee, ankle, foot: one leg; the foot's mean-pose bone points forward (+y) and down
-LEG = np.array([-1, 0, 1, 2], np.int64)
-FEET = np.array([3], np.int64)
+# head, pelvis, knee, ankle, foot: one leg; the foot's mean-pose bone points forward (+y) and
+# down, the head's axes and rotation the room's
+LEG = np.array([-1, 0, 1, 2, 3], np.int64)
+FEET, ROOTS = np.array([4], np.int64), np.array([1], np.int64)
 FORWARD = np.array([[0.0, 0.8, -0.6]])
+UPRIGHT_COS = math.cos(math.radians(45.0))
+STANDING = np.array([0.0, 0.0, 1700.0])  # the head, over the pelvis
+LYING = np.array([0.0, -900.0, 1100.0])  # the head, 84 degrees from the pelvis' vertical
 
 
 def _leg() -> np.ndarray:
-    """Markers of knee, ankle (400 mm below it) and toe (130 mm forward of the ankle), mm."""
-    return np.array([[0.0, 0.0, 500.0], [0.0, 0.0, 100.0], [0.0, 130.0, 60.0]])
+    """Markers of pelvis, knee, ankle (400 mm below it) and toe (130 mm forward), mm."""
+    return np.array([[0.0, 0.0, 1000.0], [0.0, 0.0, 500.0], [0.0, 0.0, 100.0],
+                     [0.0, 130.0, 60.0]])  # fmt: skip
 
 
 class _Feet:
@@ -170,18 +175,19 @@ class _Feet:
         self.held = np.full((1, 2), -1, np.int64)
         self.frames = frames
 
-    def step(self, midx: list[int], markers: np.ndarray, upright: bool = True,
-             ids: list[int] | None = None) -> list[int]:  # fmt: skip
+    def step(self, midx: list[int], markers: np.ndarray, head: np.ndarray = STANDING,
+             ids: list[int] | None = None, rot: np.ndarray | None = None) -> list[int]:  # fmt: skip
         out = reversed_ends(
-            np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12], np.int64), FEET,
-            LEG, FORWARD, upright, self.count, self.held, self.frames,
+            np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12, 13], np.int64),
+            FEET, ROOTS, LEG, FORWARD, head, np.eye(3) if rot is None else rot, np.eye(3),
+            UPRIGHT_COS, self.count, self.held, self.frames,
         )  # fmt: skip
         return list(out.tolist())
 
 
 def test_an_ankle_and_foot_swapped_are_swapped_back_after_the_frames() -> None:
     run, leg = _Feet(), _leg()
-    swapped = [-1, 0, 2, 1]  # the ankle on the toe marker, the foot on the ankle's
+    swapped = [-1, 0, 1, 3, 2]  # the ankle on the toe marker, the foot on the ankle's
     assert [run.step(swapped, leg) for _ in range(4)] == [[], [], [], [0]]
     assert run.count.tolist() == [0]  # and counting starts over
 
@@ -189,28 +195,37 @@ def test_an_ankle_and_foot_swapped_are_swapped_back_after_the_frames() -> None:
 def test_a_foot_pointing_forward_is_left_alone() -> None:
     run, leg = _Feet(), _leg()
     for _ in range(8):
-        assert run.step([-1, 0, 1, 2], leg) == []
+        assert run.step([-1, 0, 1, 2, 3], leg) == []
     # pointing sideways (cosine 0 with the mean pose's direction) is no reversal either
     side = leg.copy()
-    side[2] = (130.0, 0.0, 100.0)
+    side[3] = (130.0, 0.0, 100.0)
     for _ in range(8):
-        assert run.step([-1, 0, 1, 2], side) == []
+        assert run.step([-1, 0, 1, 2, 3], side) == []
+
+
+def test_the_direction_turns_with_the_head() -> None:
+    # the head turned to face -y: the same toe, 130 mm along +y, now points back
+    run, leg = _Feet(), _leg()
+    back = np.diag([-1.0, -1.0, 1.0])
+    assert [run.step([-1, 0, 1, 2, 3], leg, rot=back) for _ in range(4)] == [[], [], [], [0]]
 
 
 def test_a_foot_back_for_fewer_frames_or_with_other_markers_is_left_alone() -> None:
     run, leg = _Feet(), _leg()
-    swapped = [-1, 0, 2, 1]
+    swapped = [-1, 0, 1, 3, 2]
     for _ in range(3):  # a step back, then forward again: the count starts over
         assert run.step(swapped, leg) == []
-    assert run.step([-1, 0, 1, 2], leg) == []
+    assert run.step([-1, 0, 1, 2, 3], leg) == []
     assert run.step(swapped, leg) == []
-    assert run.step(swapped, leg, ids=[10, 11, 99]) == []  # another marker: over again
-    assert [run.step(swapped, leg, ids=[10, 11, 99]) for _ in range(3)] == [[], [], [0]]
+    assert run.step(swapped, leg, ids=[10, 11, 12, 99]) == []  # another marker: over again
+    assert [run.step(swapped, leg, ids=[10, 11, 12, 99]) for _ in range(3)] == [[], [], [0]]
 
 
 def test_no_swap_unless_upright_or_with_a_joint_unseen() -> None:
     run, leg = _Feet(), _leg()
     for _ in range(8):
-        assert run.step([-1, 0, 2, 1], leg, upright=False) == []
+        assert run.step([-1, 0, 1, 3, 2], leg, head=LYING) == []
     for _ in range(8):
-        assert run.step([-1, 0, -1, 1], leg) == []
+        assert run.step([-1, 0, 1, -1, 2], leg) == []
+    for _ in range(8):  # no pelvis marker: nothing tells whether the subject stands
+        assert run.step([-1, -1, 1, 3, 2], leg) == []
