@@ -1206,7 +1206,7 @@ class RobustTracker:
         A start with an ankle hidden gives the ankle the foot's marker (a hidden joint in
         mid-chain costs its two bones' dangles, a missing limb end one); when the ankle's own
         marker comes back the foot takes it, and the lengths the start taught fit the swap:
-        PiG motion occlusion 60 Hz seed 126, swapped from 0.4 s to the end (84.4 %). Upright:
+        PiG motion occlusion 60 Hz seed 130, swapped from 0.4 s to the end (86.9 %). Upright:
         the trunk (head over the feet's torso joints) nearer vertical than horizontal, as the
         mean pose's directions assume; a person lying or rolling is left alone.
         """
