@@ -28,8 +28,9 @@ swapped ankle bends as little as 83 degrees, a true one up to 117), but they poi
 backwards. A standing person's foot points forward, within 60 degrees of where the mean pose
 points it (its bone direction turned with the head: the cosine is 0.52 or more on every frame
 of the PiG and HDM05 captures), and turns back only for a kick or a step (CMU 85, standing: at
-most 0.4 s at a time). A foot pointing back against that direction for ``lost_after_s`` with
-the same two markers, the subject upright, is an ankle / foot swap (:func:`reversed_ends`).
+most 0.4 s at a time). A foot pointing back against that direction for ``lost_after_s``, the
+subject upright and no frame between with the foot forward, is an ankle / foot swap
+(:func:`reversed_ends`).
 """
 
 from __future__ import annotations
@@ -128,7 +129,6 @@ def folded_swaps(
 def reversed_ends(
     midx: IntArray,
     markers: FloatArray,
-    ids: IntArray,
     ends: IntArray,
     roots: IntArray,
     parents: IntArray,
@@ -138,19 +138,19 @@ def reversed_ends(
     head_axes: FloatArray,
     upright_cos: float,
     count: IntArray,
-    held: IntArray,
     frames: int,
 ) -> IntArray:
     """Indices into ``ends`` (the feet) whose marker and their parent's to swap this frame: the
     bone into the end pointing against its mean-pose direction ``pose_dir`` (E, 3, in the
-    head's axes) turned with the head, while the subject stands, for ``frames`` frames with the
-    same two ids. Standing: the head over the markers of the ends' torso joints ``roots`` (E,)
-    nearer vertical than ``upright_cos``.
+    head's axes) turned with the head, while the subject stands, on ``frames`` frames with no
+    frame between where it pointed along it. Standing: the head over the markers of the ends'
+    torso joints ``roots`` (E,) nearer vertical than ``upright_cos``; a frame where the subject
+    does not stand starts the count over, one without both markers leaves it (an occlusion
+    says nothing about the direction, and the marker back from it has a new id).
 
-    midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; ids (n,) DTrack ids;
-    head_pos (3,) mm, head_rot (3, 3) and head_axes (3, 3) as in :func:`heading_prior`; count
-    (E,) and held (E, 2), updated in place: frames the end has pointed back in a row and the
-    ids (parent's, end's) it did so with.
+    midx : (J,) marker index per joint (-1: not seen); markers (n, 3) mm; head_pos (3,) mm,
+    head_rot (3, 3) and head_axes (3, 3) as in :func:`heading_prior`; count (E,), updated in
+    place: the frames the end has pointed back so far.
     """
     up = np.zeros(3)
     n_root = 0
@@ -169,17 +169,24 @@ def reversed_ends(
     n = 0
     for k in range(ends.shape[0]):
         a, b = midx[parents[ends[k]]], midx[ends[k]]
-        ok = upright and a >= 0 and b >= 0
-        if ok:
-            s = 0.0
-            for c in range(3):
-                d = 0.0  # the mean-pose direction in room coordinates: (R A^T) pose_dir
-                for q in range(3):
-                    for w in range(3):
-                        d += head_rot[c, q] * head_axes[w, q] * pose_dir[k, w]
-                s += (markers[b, c] - markers[a, c]) * d
-            ok = s < 0.0
-        if persisted(ok, count, held, k, ids[a] if ok else -1, ids[b] if ok else -1, frames):
+        if not upright:
+            count[k] = 0
+            continue
+        if a < 0 or b < 0:
+            continue
+        s = 0.0
+        for c in range(3):
+            d = 0.0  # the mean-pose direction in room coordinates: (R A^T) pose_dir
+            for q in range(3):
+                for w in range(3):
+                    d += head_rot[c, q] * head_axes[w, q] * pose_dir[k, w]
+            s += (markers[b, c] - markers[a, c]) * d
+        if s >= 0.0:
+            count[k] = 0
+            continue
+        count[k] += 1
+        if count[k] >= frames:
+            count[k] = 0
             out[n] = k
             n += 1
     return out[:n]

@@ -177,7 +177,6 @@ class _Subject:
     mirror_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     mirror_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     reverse_count: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # per foot
-    reverse_ids: IntArray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
     # (J,) torso joints that forgot their lengths after ``lost_after_s`` unseen (until seen)
     stale: BoolArray = field(default_factory=lambda: np.zeros(0, np.bool_))
     # An upright start's labeling is checked against the start's own solve on later frames
@@ -530,7 +529,6 @@ class RobustTracker:
             mirror_count=np.zeros(self.topo.chir_left.shape[0], np.int64),
             mirror_ids=np.full((self.topo.chir_left.shape[0], 2), -1, np.int64),
             reverse_count=np.zeros(self._feet.shape[0], np.int64),
-            reverse_ids=np.full((self._feet.shape[0], 2), -1, np.int64),
             stale=np.zeros(nj, np.bool_),
         )
 
@@ -1007,7 +1005,7 @@ class RobustTracker:
             reinit = max(reinit, unfolded)
         midx, unmirrored = self._unmirror(subj, midx, markers, ids, axis)
         reinit = max(reinit, unmirrored)
-        midx, unreversed = self._unreverse(subj, midx, markers, ids, head_pos, head_rot)
+        midx, unreversed = self._unreverse(subj, midx, markers, head_pos, head_rot)
         reinit = max(reinit, unreversed)
         if subj.coasting:
             carried = self._head_from_trunk(subj, midx, markers, t)
@@ -1196,12 +1194,12 @@ class RobustTracker:
         subj: _Subject,
         midx: IntArray,
         markers: FloatArray,
-        ids: IntArray,
         head_pos: FloatArray,
         head_rot: FloatArray,
     ) -> tuple[IntArray, int]:
-        """A foot pointing back for ``lost_after_s`` while the subject stands: its marker and
-        its ankle's swapped (:func:`folds.reversed_ends`), what the swap taught forgotten.
+        """A foot pointing back for ``lost_after_s`` while the subject stands (its ankle's
+        occlusions pause the count): its marker and its ankle's swapped
+        (:func:`folds.reversed_ends`), what the swap taught forgotten.
 
         A start with an ankle hidden gives the ankle the foot's marker (a hidden joint in
         mid-chain costs its two bones' dangles, a missing limb end one); when the ankle's own
@@ -1213,9 +1211,9 @@ class RobustTracker:
         if not self._feet.shape[0]:
             return midx, 0
         frames = max(1, math.ceil(self.params.lost_after_s * self.rate))
-        swap = reversed_ends(midx, markers, ids, self._feet, self._feet_root, self.topo.parents,
+        swap = reversed_ends(midx, markers, self._feet, self._feet_root, self.topo.parents,
                              self._feet_dir, head_pos, head_rot, self.skeleton.head_axes,
-                             UPRIGHT_COS, subj.reverse_count, subj.reverse_ids, frames)  # fmt: skip
+                             UPRIGHT_COS, subj.reverse_count, frames)  # fmt: skip
         if not swap.shape[0]:
             return midx, 0
         feet = self._feet[swap]

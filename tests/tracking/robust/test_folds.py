@@ -172,60 +172,73 @@ class _Feet:
 
     def __init__(self, frames: int = 4) -> None:
         self.count = np.zeros(1, np.int64)
-        self.held = np.full((1, 2), -1, np.int64)
         self.frames = frames
 
     def step(self, midx: list[int], markers: np.ndarray, head: np.ndarray = STANDING,
-             ids: list[int] | None = None, rot: np.ndarray | None = None) -> list[int]:  # fmt: skip
+             rot: np.ndarray | None = None) -> list[int]:  # fmt: skip
         out = reversed_ends(
-            np.array(midx, np.int64), markers, np.array(ids or [10, 11, 12, 13], np.int64),
-            FEET, ROOTS, LEG, FORWARD, head, np.eye(3) if rot is None else rot, np.eye(3),
-            UPRIGHT_COS, self.count, self.held, self.frames,
+            np.array(midx, np.int64), markers, FEET, ROOTS, LEG, FORWARD, head,
+            np.eye(3) if rot is None else rot, np.eye(3), UPRIGHT_COS, self.count, self.frames,
         )  # fmt: skip
         return list(out.tolist())
 
 
+SWAPPED = [-1, 0, 1, 3, 2]  # the ankle on the toe marker, the foot on the ankle's
+RIGHT = [-1, 0, 1, 2, 3]
+
+
 def test_an_ankle_and_foot_swapped_are_swapped_back_after_the_frames() -> None:
     run, leg = _Feet(), _leg()
-    swapped = [-1, 0, 1, 3, 2]  # the ankle on the toe marker, the foot on the ankle's
-    assert [run.step(swapped, leg) for _ in range(4)] == [[], [], [], [0]]
+    assert [run.step(SWAPPED, leg) for _ in range(4)] == [[], [], [], [0]]
     assert run.count.tolist() == [0]  # and counting starts over
 
 
 def test_a_foot_pointing_forward_is_left_alone() -> None:
     run, leg = _Feet(), _leg()
     for _ in range(8):
-        assert run.step([-1, 0, 1, 2, 3], leg) == []
+        assert run.step(RIGHT, leg) == []
     # pointing sideways (cosine 0 with the mean pose's direction) is no reversal either
     side = leg.copy()
     side[3] = (130.0, 0.0, 100.0)
     for _ in range(8):
-        assert run.step([-1, 0, 1, 2, 3], side) == []
+        assert run.step(RIGHT, side) == []
+
+
+def test_a_frame_with_the_foot_forward_starts_the_count_over() -> None:
+    run, leg = _Feet(), _leg()
+    for _ in range(3):  # a step back, then forward again
+        assert run.step(SWAPPED, leg) == []
+    assert run.step(RIGHT, leg) == []
+    assert [run.step(SWAPPED, leg) for _ in range(4)] == [[], [], [], [0]]
+
+
+def test_a_hidden_ankle_or_foot_pauses_the_count() -> None:
+    # the ankle's marker hidden for a while and back (under a new id): the frames without it
+    # say nothing about the direction, and the count goes on from where it was
+    run, leg = _Feet(), _leg()
+    assert [run.step(SWAPPED, leg) for _ in range(2)] == [[], []]
+    for _ in range(5):
+        assert run.step([-1, 0, 1, -1, 2], leg) == []
+        assert run.step([-1, 0, 1, 3, -1], leg) == []
+    assert run.count.tolist() == [2]
+    assert [run.step(SWAPPED, leg) for _ in range(2)] == [[], [0]]
 
 
 def test_the_direction_turns_with_the_head() -> None:
     # the head turned to face -y: the same toe, 130 mm along +y, now points back
     run, leg = _Feet(), _leg()
     back = np.diag([-1.0, -1.0, 1.0])
-    assert [run.step([-1, 0, 1, 2, 3], leg, rot=back) for _ in range(4)] == [[], [], [], [0]]
+    assert [run.step(RIGHT, leg, rot=back) for _ in range(4)] == [[], [], [], [0]]
 
 
-def test_a_foot_back_for_fewer_frames_or_with_other_markers_is_left_alone() -> None:
-    run, leg = _Feet(), _leg()
-    swapped = [-1, 0, 1, 3, 2]
-    for _ in range(3):  # a step back, then forward again: the count starts over
-        assert run.step(swapped, leg) == []
-    assert run.step([-1, 0, 1, 2, 3], leg) == []
-    assert run.step(swapped, leg) == []
-    assert run.step(swapped, leg, ids=[10, 11, 12, 99]) == []  # another marker: over again
-    assert [run.step(swapped, leg, ids=[10, 11, 12, 99]) for _ in range(3)] == [[], [], [0]]
-
-
-def test_no_swap_unless_upright_or_with_a_joint_unseen() -> None:
+def test_no_swap_unless_upright() -> None:
     run, leg = _Feet(), _leg()
     for _ in range(8):
-        assert run.step([-1, 0, 1, 3, 2], leg, head=LYING) == []
-    for _ in range(8):
-        assert run.step([-1, 0, 1, -1, 2], leg) == []
+        assert run.step(SWAPPED, leg, head=LYING) == []
+    # lying between frames pointing back starts the count over
+    assert [run.step(SWAPPED, leg) for _ in range(3)] == [[], [], []]
+    assert run.step(SWAPPED, leg, head=LYING) == []
+    assert [run.step(SWAPPED, leg) for _ in range(4)] == [[], [], [], [0]]
+    run = _Feet()
     for _ in range(8):  # no pelvis marker: nothing tells whether the subject stands
         assert run.step([-1, -1, 1, 3, 2], leg) == []

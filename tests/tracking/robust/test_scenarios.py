@@ -559,8 +559,8 @@ _REAL_CASES = {
         "btk_pig_motion_flatfoot_full", "occlusion", 104, 8.0, 60.0, 0.85),
     # PiG motion at 60 Hz, the right ankle hidden at the start: the ankle started on the foot's
     # marker, and when its own came back the foot took it; the lengths the start taught kept
-    # the pair swapped to the end (86.9 %). A foot pointing back while the subject stands, for
-    # 1 s with the same two markers, swaps them.
+    # the pair swapped to the end (86.9 %). A foot pointing back for 1 s while the subject
+    # stands swaps them.
     "an-ankle-and-foot-swapped-by-the-start-swap-back": (
         "btk_pig_motion_flatfoot_full", "occlusion", 130, 8.0, 60.0, 0.93),
 }  # fmt: skip

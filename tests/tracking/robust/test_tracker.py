@@ -481,8 +481,8 @@ def test_an_upright_start_is_checked_for_the_learning_window() -> None:
 def _unreverse(tracker: RobustTracker, frame: FrameInput, midx: np.ndarray):  # type: ignore[no-untyped-def]
     subj = next(iter(tracker._subjects.values()))
     markers = np.asarray(frame.markers, dtype=np.float64)
-    return tracker._unreverse(subj, midx, markers, np.asarray(frame.marker_ids),
-                              frame.body_positions[0], frame.body_rotations[0])  # fmt: skip
+    return tracker._unreverse(subj, midx, markers, frame.body_positions[0],
+                              frame.body_rotations[0])  # fmt: skip
 
 
 def test_an_ankle_and_foot_swapped_while_standing_are_swapped_back_after_lost_after_s() -> None:
