@@ -357,6 +357,21 @@ def _to_last_places(prev_pos: FloatArray, markers: FloatArray) -> tuple[IntArray
     return seen, d
 
 
+def labeled_lengths(
+    midx: IntArray, markers: FloatArray, head: FloatArray, parents: IntArray
+) -> tuple[BoolArray, FloatArray, FloatArray]:
+    """A labeling's joints seen (J,) (the head too), positions (J, 3) mm (NaN: unseen, the head
+    at ``head``) and bone lengths (J,) mm (NaN: an end unseen, and for the head)."""
+    seen = midx >= 0
+    seen[0] = True
+    pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
+    pos[0] = head
+    par = np.maximum(parents, 0)
+    lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
+    lengths[0] = np.nan
+    return seen, pos, lengths
+
+
 def prune_implausible(
     midx: IntArray,
     markers: FloatArray,
@@ -372,16 +387,10 @@ def prune_implausible(
     everything below: the rest may still commit (a dirty first frame: a ghost, a dropout).
     """
     out = midx.copy()
-    par = np.maximum(topo.parents, 0)
     lo = p.prior_range[0] * bone_ref - p.bone_floor_mm
     hi = p.prior_range[1] * bone_ref + p.bone_floor_mm
     for _ in range(3):
-        seen = out >= 0
-        seen[0] = True
-        pos = np.where(seen[:, None], markers[np.maximum(out, 0)], np.nan)
-        pos[0] = head
-        length = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
-        length[0] = np.nan
+        _, _, length = labeled_lengths(out, markers, head, topo.parents)
         bad = np.isfinite(length) & ((length < lo) | (length > hi))
         other = length[topo.mirror]
         both = np.isfinite(length) & np.isfinite(other)

@@ -1369,7 +1369,7 @@ class RobustTracker:
         midx = self._ends_by_twins(midx, markers, head_pos)
         if subj.stable >= p.commit_frames - 1:  # this frame may commit
             midx = self._carried_start(subj, midx, markers, available, dt)
-        seen, pos, lengths = self._start_lengths(midx, markers, head_pos)
+        seen, pos, lengths = free.labeled_lengths(midx, markers, head_pos, self.topo.parents)
         torso_seen = int(np.sum(~seen[self.topo.torso])) <= COMMIT_TORSO_MISSING
         lo = p.prior_range[0] * self._bone_ref - p.bone_floor_mm
         hi = p.prior_range[1] * self._bone_ref + p.bone_floor_mm
@@ -1400,20 +1400,6 @@ class RobustTracker:
             pos[0] = head_pos
         return self._start_result(subj, midx, pos, seen, 0.3)
 
-    def _start_lengths(
-        self, midx: IntArray, markers: FloatArray, head_pos: FloatArray
-    ) -> tuple[BoolArray, FloatArray, FloatArray]:
-        """A start labeling's joints seen (J,) (the head too), positions (J, 3) mm (NaN:
-        unseen) and bone lengths (J,) mm (NaN: an end unseen)."""
-        seen = midx >= 0
-        seen[0] = True
-        pos = np.where(seen[:, None], markers[np.maximum(midx, 0)], np.nan)
-        pos[0] = head_pos
-        par = np.maximum(self.topo.parents, 0)
-        lengths = np.where(seen & seen[par], np.linalg.norm(pos - pos[par], axis=1), np.nan)
-        lengths[0] = np.nan
-        return seen, pos, lengths
-
     def _start(
         self,
         subj: _Subject,
@@ -1429,7 +1415,7 @@ class RobustTracker:
     ) -> SubjectResult:
         """Commit ``subj`` to the start labeling ``midx`` (its rivals from the start problem
         ``prob``, its velocities from last frame's ``prev_pos``, where given)."""
-        seen, pos, lengths = self._start_lengths(midx, markers, head_pos)
+        seen, pos, lengths = free.labeled_lengths(midx, markers, head_pos, self.topo.parents)
         self._commit(subj, midx, pos, seen, lengths, prev_pos, head_rot, t, dt)
         subj.start_ids = np.where(midx >= 0, ids[np.maximum(midx, 0)], -1)
         subj.start_ids[0] = -1
